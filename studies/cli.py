@@ -1,0 +1,51 @@
+"""The ``lander`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def _cmd_rollout(args: argparse.Namespace) -> int:
+    from lander.rollout import random_rollout
+    from lander.stats import terminal_table_markdown
+
+    frame = random_rollout(args.episodes, scenario=args.scenario, seed=args.seed)
+    print(f"Random policy, scenario {args.scenario!r}, {args.episodes} episodes:\n")
+    print(terminal_table_markdown(frame))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lander", description="Sweeps and studies of RL agents for Mars powered descent."
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    from lander.config import SCENARIOS
+
+    for name, help_text in (
+        ("rollout", "fly random-policy episodes and print the terminal-state table"),
+        ("quickstart", "a short demonstration of the platform on embedded defaults"),
+    ):
+        p = sub.add_parser(name, help=help_text)
+        p.add_argument("--episodes", type=int, default=200, help="episodes to fly")
+        p.add_argument("--scenario", choices=sorted(SCENARIOS), default="nominal")
+        p.add_argument("--seed", type=int, default=0)
+        p.set_defaults(func=_cmd_rollout)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"lander {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
