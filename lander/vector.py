@@ -186,6 +186,37 @@ class PoweredDescentVectorEnv(VectorEnv[NDArray[np.float32], Any, Any]):
         return obs, out.reward, out.terminated, out.truncated, info
 
 
+    # ------------------------------------------------------------- checkpoints
+
+    _SIM_ARRAYS = (
+        "position", "velocity", "mass", "mass0", "v0_norm", "steps",
+        "min_glideslope", "episode_return", "disturbance",
+    )
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue bit for bit: arrays and every env's RNG state."""
+        state: dict[str, Any] = {k: getattr(self.sim, k).copy() for k in self._SIM_ARRAYS}
+        state["obs"] = self._obs.copy()
+        state["done"] = self._done.copy()
+        state["rng_states"] = [None if g is None else g.bit_generator.state for g in self._rngs]
+        return state
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` snapshot taken from an env of the same shape."""
+        for k in self._SIM_ARRAYS:
+            getattr(self.sim, k)[...] = np.asarray(state[k])
+        self._obs[...] = np.asarray(state["obs"])
+        self._done[...] = np.asarray(state["done"])
+        for i, rng_state in enumerate(state["rng_states"]):
+            if rng_state is None:
+                self._rngs[i] = None
+            else:
+                gen, _ = seeding.np_random(0)
+                gen.bit_generator.state = rng_state
+                self._rngs[i] = gen
+            self.sim.rngs[i] = self._rngs[i]
+
+
 def make_vector_env(
     num_envs: int, scenario: str = "nominal", continuous: bool = False, **overrides: Any
 ) -> PoweredDescentVectorEnv:

@@ -34,6 +34,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--scenario", choices=sorted(SCENARIOS), default="nominal")
         p.add_argument("--seed", type=int, default=0)
         p.set_defaults(func=_cmd_rollout)
+
+    from studies import train_cmd
+
+    train_cmd.add_parser(sub)
     return parser
 
 
@@ -42,7 +46,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, KeyError) as exc:
         print(f"lander {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

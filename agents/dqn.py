@@ -1,0 +1,375 @@
+"""DQN (Algorithm 1) and DQN with demonstrations (Algorithm 2), K seeds at once.
+
+Read top to bottom: :class:`DQNTrainer` builds K environments (one vector env), K networks
+(batched weights), K replay memories (one tensor) and four random streams per seed; then
+:meth:`DQNTrainer.run` repeats, every environment step,
+
+    select epsilon-greedy actions -> step the envs -> store transitions ->
+    one minibatch update per seed -> copy to the target networks every C steps
+
+until every seed has finished its episodes. Seeds never share anything that affects their
+numbers: the loss is the sum over seeds of each seed's mean squared TD error, so a seed's
+gradient is that of its own loss, and on CPU a seed trains bit for bit the same whether
+alone (K = 1) or in a batch (tested).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from agents.config import AgentConfigError, DQNConfig
+from agents.qnet import Params, forward, init_params
+from agents.replay import Batch, DemoMemory, ReplayMemory
+from lander.config import EnvConfig
+from lander.core import TERMINAL_KEYS
+from lander.demo_file import Demonstrations
+from lander.vector import PoweredDescentVectorEnv
+
+CHECKPOINT_NAME = "checkpoint.pt"
+CHECKPOINT_FORMAT = 1
+# Streams per seed, in SeedSequence.spawn order.
+_STREAMS = ("init", "explore", "sample", "env")
+
+
+def seed_streams(seed: int) -> dict[str, np.random.Generator | int]:
+    """The per-seed random streams: generators for init/explore/sample, an env seed."""
+    children = np.random.SeedSequence(seed).spawn(len(_STREAMS))
+    streams: dict[str, np.random.Generator | int] = {
+        name: np.random.default_rng(child) for name, child in zip(_STREAMS, children)
+    }
+    streams["env"] = int(children[3].generate_state(1)[0])
+    return streams
+
+
+@dataclass
+class TrainResult:
+    """What a training run produces."""
+
+    episodes: pd.DataFrame
+    """One row per seed and episode: return, steps, epsilon, mean_loss, terminal stats."""
+    params: Params
+    """Final online networks, batched over ``seeds``."""
+    seeds: list[int]
+    config: DQNConfig
+    env_config: EnvConfig
+    diverged: dict[int, int]
+    """Seed -> episode during which its loss or Q-values became non-finite."""
+
+
+class DQNTrainer:
+    """Trains K seeds of one DQN configuration in lockstep (see the module docstring).
+
+    Args:
+        config: hyperparameters.
+        env_config: the environment (discrete actions).
+        seeds: one integer per seed; seed s always produces the same run.
+        n_episodes: training episodes per seed.
+        demos: demonstration transitions (required when ``config.k_demo > 0``).
+    """
+
+    def __init__(
+        self,
+        config: DQNConfig,
+        env_config: EnvConfig,
+        seeds: Sequence[int],
+        n_episodes: int,
+        demos: Demonstrations | None = None,
+    ) -> None:
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise AgentConfigError(f"seeds = {list(seeds)!r}; allowed: distinct integers")
+        if not (isinstance(n_episodes, int) and n_episodes >= 1):
+            raise AgentConfigError(f"n_episodes = {n_episodes!r}; allowed: an integer >= 1")
+        if config.k_demo > 0 and demos is None:
+            raise AgentConfigError(
+                f"k_demo = {config.k_demo} needs a demonstration file (--demos FILE)"
+            )
+        if demos is not None:
+            demos.check_compatible(env_config)
+        self.config = config
+        self.env_config = env_config
+        self.seeds = [int(s) for s in seeds]
+        self.n_episodes = n_episodes
+        k = len(self.seeds)
+        streams = [seed_streams(s) for s in self.seeds]
+        self.explore_rngs = [s["explore"] for s in streams]
+        self.sample_rngs = [s["sample"] for s in streams]
+        self.env = PoweredDescentVectorEnv(k, config=env_config)
+        self.obs, _ = self.env.reset(seed=[int(s["env"]) for s in streams])  # type: ignore[arg-type]
+        self.n_actions = self.env.actions.n
+        sizes = [env_config.obs_dim, *config.hidden, self.n_actions]
+        self.params = [p.requires_grad_() for p in init_params(sizes, [s["init"] for s in streams])]  # type: ignore[misc]
+        self.target = [p.detach().clone() for p in self.params]
+        self.optimizer = torch.optim.RMSprop(
+            self.params, lr=config.lr, alpha=config.rms_alpha, eps=config.rms_eps
+        )
+        self.memory = ReplayMemory(k, config.replay_capacity, env_config.obs_dim)
+        self.demos = None if demos is None else DemoMemory(
+            demos.obs, demos.action, demos.reward, demos.next_obs, demos.terminated
+        )
+        self.global_step = 0
+        self.episode_count = [0] * k
+        self.active = [True] * k
+        self.diverged: dict[int, int] = {}
+        self._loss_sum = [0.0] * k
+        self._updates = [0] * k
+        self.rows: list[dict[str, Any]] = []
+
+    # ---------------------------------------------------------------- acting
+
+    def epsilons(self) -> list[float]:
+        return [self.config.epsilon(ep) for ep in self.episode_count]
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Epsilon-greedy actions, one per seed; every seed draws u and a random action."""
+        with torch.no_grad():
+            q = forward(self.params, torch.from_numpy(obs)[:, None, :])
+        greedy = q[:, 0].argmax(dim=1).numpy()
+        actions = np.empty(len(self.seeds), dtype=np.int64)
+        for i, (rng, eps) in enumerate(zip(self.explore_rngs, self.epsilons(), strict=True)):
+            u, random_action = rng.random(), rng.integers(self.n_actions)
+            actions[i] = random_action if u < eps else greedy[i]
+        return actions
+
+    # --------------------------------------------------------------- learning
+
+    def sample_batch(self) -> Batch:
+        c = self.config
+        index = np.stack([rng.integers(0, self.memory.size, c.batch_size) for rng in self.sample_rngs])
+        batch = self.memory.gather(torch.from_numpy(index))
+        if self.demos is not None and c.k_demo > 0:
+            demo_index = np.stack(
+                [rng.integers(0, self.demos.size, c.k_demo) for rng in self.sample_rngs]
+            )
+            batch = Batch.cat(batch, self.demos.gather(torch.from_numpy(demo_index)))
+        return batch
+
+    def td_loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-seed mean squared TD error (Eq. 2.10) and per-seed finiteness of Q."""
+        q = forward(self.params, batch.obs)
+        q_sa = q.gather(2, batch.action[:, :, None])[:, :, 0]
+        with torch.no_grad():
+            q_next = forward(self.target, batch.next_obs).amax(dim=2)
+            y = batch.reward + self.config.gamma * (1.0 - batch.done) * q_next
+        td = y - q_sa
+        per_seed = (td * td).mean(dim=1)
+        finite = torch.isfinite(per_seed) & torch.isfinite(q.detach()).all(dim=2).all(dim=1)
+        return per_seed, finite
+
+    def update(self) -> None:
+        per_seed, finite = self.td_loss(self.sample_batch())
+        finite_list = finite.tolist()
+        for i, ok in enumerate(finite_list):
+            if self.active[i] and not ok:
+                self.active[i] = False
+                self.diverged[self.seeds[i]] = self.episode_count[i] + 1
+        active = torch.tensor(self.active)
+        loss = torch.where(active, per_seed, torch.zeros_like(per_seed)).sum()
+        self.optimizer.zero_grad(set_to_none=False)
+        loss.backward()
+        if not all(self.active):
+            for p in self.params:
+                assert p.grad is not None
+                p.grad[~active] = 0.0  # finished or diverged seeds stay exactly as they are
+        self.optimizer.step()
+        values = per_seed.detach().tolist()
+        for i in range(len(self.seeds)):
+            if self.active[i]:
+                self._loss_sum[i] += values[i]
+                self._updates[i] += 1
+
+    # ------------------------------------------------------------------- loop
+
+    def step(self) -> None:
+        """One environment step for every seed, with its update and target sync."""
+        c = self.config
+        actions = self.act(self.obs)
+        epsilons = self.epsilons()
+        next_obs, reward, terminated, truncated, info = self.env.step(actions)
+        done = terminated | (truncated & (not c.bootstrap_truncation))
+        self.memory.add(self.obs, actions, reward, info["final_obs"], done)
+        self.obs = next_obs
+        self.global_step += 1
+        if self.memory.size >= c.batch_size:
+            self.update()
+        if self.global_step % c.target_sync_steps == 0:
+            self.target = [p.detach().clone() for p in self.params]
+        for i in np.flatnonzero(info["_terminal"]):
+            if self.active[i]:
+                self._finish_episode(int(i), info["terminal"], epsilons[i])
+
+    def _finish_episode(self, i: int, terminal: dict[str, np.ndarray], epsilon: float) -> None:
+        self.episode_count[i] += 1
+        row: dict[str, Any] = {
+            "seed": self.seeds[i],
+            "episode": self.episode_count[i],
+            "return": float(terminal["episode_return"][i]),
+            "steps": int(terminal["episode_steps"][i]),
+            "epsilon": epsilon,
+            "mean_loss": self._loss_sum[i] / self._updates[i] if self._updates[i] else float("nan"),
+        }
+        for key in TERMINAL_KEYS:
+            if key not in ("episode_return", "episode_steps"):
+                row[key] = terminal[key][i].item()
+        self.rows.append(row)
+        self._loss_sum[i], self._updates[i] = 0.0, 0
+        if self.episode_count[i] >= self.n_episodes:
+            self.active[i] = False
+
+    @property
+    def finished(self) -> bool:
+        return not any(self.active)
+
+    def run(
+        self,
+        max_steps: int | None = None,
+        checkpoint_dir: str | Path | None = None,
+        checkpoint_every_steps: int = 50_000,
+        progress: Callable[[DQNTrainer, float], None] | None = None,
+        progress_every_steps: int = 500,
+    ) -> bool:
+        """Train until every seed is done (or ``max_steps`` more steps); True when done.
+
+        Writes a checkpoint every ``checkpoint_every_steps`` steps and when it returns if
+        ``checkpoint_dir`` is given; ``progress(trainer, steps_per_s)`` is called regularly.
+        """
+        start_step, t0 = self.global_step, time.perf_counter()
+        last_t, last_step = t0, self.global_step
+        while not self.finished and (max_steps is None or self.global_step - start_step < max_steps):
+            self.step()
+            if checkpoint_dir is not None and self.global_step % checkpoint_every_steps == 0:
+                self.save_checkpoint(checkpoint_dir)
+            if progress is not None and self.global_step % progress_every_steps == 0:
+                now = time.perf_counter()
+                progress(self, (self.global_step - last_step) / max(now - last_t, 1e-9))
+                last_t, last_step = now, self.global_step
+        if checkpoint_dir is not None:
+            self.save_checkpoint(checkpoint_dir)
+        return self.finished
+
+    def result(self) -> TrainResult:
+        return TrainResult(
+            episodes=episodes_frame(self.rows),
+            params=[p.detach().clone() for p in self.params],
+            seeds=list(self.seeds),
+            config=self.config,
+            env_config=self.env_config,
+            diverged=dict(self.diverged),
+        )
+
+    # ------------------------------------------------------------ checkpoints
+
+    def state_dict(self) -> dict[str, Any]:
+        env_state = self.env.get_state()
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "config": self.config.to_dict(),
+            "env_config": self.env_config.to_dict(),
+            "seeds": self.seeds,
+            "n_episodes": self.n_episodes,
+            "params": [p.detach().clone() for p in self.params],
+            "target": self.target,
+            "optimizer": self.optimizer.state_dict(),
+            "memory": self.memory.state_dict(),
+            "global_step": self.global_step,
+            "episode_count": self.episode_count,
+            "active": self.active,
+            "diverged": [[s, e] for s, e in self.diverged.items()],
+            "loss_sum": self._loss_sum,
+            "updates": self._updates,
+            "explore_rngs": [g.bit_generator.state for g in self.explore_rngs],
+            "sample_rngs": [g.bit_generator.state for g in self.sample_rngs],
+            "env": {
+                k: (v if k == "rng_states" else torch.from_numpy(np.ascontiguousarray(v)))
+                for k, v in env_state.items()
+            },
+            "obs": torch.from_numpy(self.obs.copy()),
+            "rows": self.rows,
+        }
+
+    def save_checkpoint(self, directory: str | Path) -> Path:
+        """Write ``directory/checkpoint.pt`` atomically (tensors and plain data only)."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        path = directory / CHECKPOINT_NAME
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load_checkpoint(
+        cls, directory: str | Path, demos: Demonstrations | None = None
+    ) -> DQNTrainer:
+        """Rebuild a trainer from ``directory/checkpoint.pt``; it continues bit for bit."""
+        path = Path(directory) / CHECKPOINT_NAME
+        if not path.is_file():
+            raise FileNotFoundError(f"no checkpoint at {path}")
+        state = torch.load(path, weights_only=True)
+        if state.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path}: unsupported checkpoint format {state.get('format')}")
+        trainer = cls(
+            DQNConfig(**state["config"]),
+            EnvConfig.from_dict(state["env_config"]),
+            state["seeds"],
+            state["n_episodes"],
+            demos,
+        )
+        with torch.no_grad():
+            for p, saved in zip(trainer.params, state["params"], strict=True):
+                p.copy_(saved)
+        trainer.target = [t.clone() for t in state["target"]]
+        trainer.optimizer.load_state_dict(state["optimizer"])
+        trainer.memory.load_state_dict(state["memory"])
+        trainer.global_step = state["global_step"]
+        trainer.episode_count = list(state["episode_count"])
+        trainer.active = list(state["active"])
+        trainer.diverged = {int(s): int(e) for s, e in state["diverged"]}
+        trainer._loss_sum = list(state["loss_sum"])
+        trainer._updates = list(state["updates"])
+        for gen, rng_state in zip(trainer.explore_rngs, state["explore_rngs"], strict=True):
+            gen.bit_generator.state = rng_state
+        for gen, rng_state in zip(trainer.sample_rngs, state["sample_rngs"], strict=True):
+            gen.bit_generator.state = rng_state
+        env_state = {
+            k: (v if k == "rng_states" else v.numpy()) for k, v in state["env"].items()
+        }
+        trainer.env.set_state(env_state)
+        trainer.obs = state["obs"].numpy().copy()
+        trainer.rows = list(state["rows"])
+        return trainer
+
+
+def episodes_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+    """The learning curves as a DataFrame sorted by seed and episode."""
+    frame = pd.DataFrame(rows)
+    if frame.empty:
+        return frame
+    return frame.sort_values(["seed", "episode"], kind="stable").reset_index(drop=True)
+
+
+def train(
+    config: DQNConfig,
+    env_config: EnvConfig,
+    seeds: Sequence[int],
+    n_episodes: int,
+    demos: Demonstrations | None = None,
+    threads: int | None = 1,
+) -> TrainResult:
+    """Train ``len(seeds)`` seeds of one configuration; pure apart from its result."""
+    if threads is not None:
+        torch.set_num_threads(threads)
+    trainer = DQNTrainer(config, env_config, seeds, n_episodes, demos)
+    trainer.run()
+    return trainer.result()
+
+
+__all__ = ["DQNTrainer", "TrainResult", "episodes_frame", "seed_streams", "train"]

@@ -1,0 +1,92 @@
+"""Greedy test episodes in the vectorised environment and their terminal-state tables."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from agents.qnet import Params, forward, select
+from lander.config import EnvConfig, make_config
+from lander.core import TERMINAL_KEYS
+from lander.stats import terminal_table
+from lander.vector import PoweredDescentVectorEnv
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """The environment seed of test episode ``episode`` (independent of the batch size)."""
+    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+
+
+def greedy_policy(params: Params, seed_index: int = 0) -> Policy:
+    """argmax_a Q(s, a) of one network of a batched set."""
+    net = select(params, [seed_index])
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            q = forward(net, torch.from_numpy(np.ascontiguousarray(obs))[None])
+        return q[0].argmax(dim=1).numpy()
+
+    return policy
+
+
+def evaluate(
+    policy: Policy,
+    n_episodes: int,
+    scenario: str = "nominal",
+    seed: int = 0,
+    config: EnvConfig | None = None,
+    num_envs: int = 256,
+    **overrides: Any,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Run ``n_episodes`` greedy test episodes (no learning) and tabulate them.
+
+    Episode j starts from the environment seeded with :func:`episode_seed` (seed, j), so the
+    episodes, and the table, do not depend on ``num_envs``.
+
+    Returns:
+        (terminal table in thesis Table 4.4 format, per-episode terminal states).
+    """
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes = {n_episodes}; allowed: an integer >= 1")
+    env_config = config if config is not None else make_config(scenario, **overrides)
+    b = min(num_envs, n_episodes)
+    env = PoweredDescentVectorEnv(b, config=env_config, autoreset=False)
+    episode_of_row = list(range(b))
+    obs, _ = env.reset(seed=[episode_seed(seed, j) for j in episode_of_row])
+    running = np.ones(b, dtype=np.bool_)
+    next_episode = b
+    rows: list[dict[str, Any]] = []
+    while running.any():
+        actions = np.where(running, policy(obs), 0)
+        obs, _, _, _, info = env.step(actions)
+        finished = np.flatnonzero(info["_terminal"] & running)
+        for i in finished:
+            row = {k: info["terminal"][k][i].item() for k in TERMINAL_KEYS}
+            row["episode"] = episode_of_row[i]
+            rows.append(row)
+        if info["_terminal"].any():
+            mask = np.zeros(b, dtype=np.bool_)
+            seeds: list[int | None] = [None] * b
+            for i in finished:
+                if next_episode < n_episodes:
+                    episode_of_row[i] = next_episode
+                    seeds[i] = episode_seed(seed, next_episode)
+                    next_episode += 1
+                    mask[i] = True
+                else:
+                    running[i] = False
+            # Rows out of episodes are reset too so the batch can keep stepping.
+            idle = np.flatnonzero(info["_terminal"] & ~mask)
+            mask[idle] = True
+            obs, _ = env.reset(seed=seeds, options={"reset_mask": mask})
+    frame = pd.DataFrame(rows).sort_values("episode").reset_index(drop=True)
+    return terminal_table(frame), frame
+
+
+__all__ = ["Policy", "episode_seed", "evaluate", "greedy_policy"]

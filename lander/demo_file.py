@@ -1,0 +1,108 @@
+"""The demonstration file: transitions rolled out in this environment, plus metadata.
+
+One ``.npz`` (no pickles) holding ``obs``, ``action``, ``reward``, ``next_obs`` and
+``terminated`` arrays and a JSON ``metadata`` string with the env config, observation type
+and action table, so that a consumer can refuse a file made for another environment.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lander.actions import ActionSet
+from lander.config import EnvConfig
+
+FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
+
+
+class DemoFileError(ValueError):
+    """A demonstration file that cannot be read or does not match the environment."""
+
+
+@dataclass
+class Demonstrations:
+    obs: NDArray[np.float32]
+    action: NDArray[np.int64]
+    reward: NDArray[np.float64]
+    next_obs: NDArray[np.float32]
+    terminated: NDArray[np.bool_]
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+    def check_compatible(self, config: EnvConfig) -> None:
+        """Raise :class:`DemoFileError` unless these transitions fit ``config``'s spaces."""
+        source = self.metadata.get("source", "demonstration file")
+        if self.obs.shape[1] != config.obs_dim or self.metadata.get("observation") not in (
+            None,
+            config.observation,
+        ):
+            raise DemoFileError(
+                f"{source}: observations are {self.metadata.get('observation')!r} with "
+                f"{self.obs.shape[1]} components, the environment's are "
+                f"{config.observation!r} with {config.obs_dim}"
+            )
+        table = np.asarray(self.metadata.get("action_thrust_n", []), dtype=np.float64)
+        ours = ActionSet.from_config(config).thrust_n
+        if table.shape != ours.shape or not np.allclose(table, ours, rtol=1e-9, atol=1e-6):
+            raise DemoFileError(
+                f"{source}: its action table ({table.shape[0]} actions) differs from the "
+                f"environment's ({ours.shape[0]} actions, tmax_xy_n={config.tmax_xy_n}, "
+                f"tz_max_n={config.tz_max_n}, n_levels={config.n_levels})"
+            )
+
+
+def save_demonstrations(
+    path: str | Path, demos: Demonstrations, config: EnvConfig, extra: dict[str, Any] | None = None
+) -> Path:
+    """Write demonstrations with the metadata that :meth:`check_compatible` reads."""
+    path = Path(path)
+    metadata = {
+        **(extra or {}),
+        "env_config": config.to_dict(),
+        "observation": config.observation,
+        "action_thrust_n": ActionSet.from_config(config).thrust_n.tolist(),
+        "n_transitions": len(demos),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("wb") as f:
+        np.savez_compressed(
+            f, metadata=np.array(json.dumps(metadata)),
+            **{name: getattr(demos, name) for name in FIELDS},
+        )
+    return path
+
+
+def load_demonstrations(path: str | Path) -> Demonstrations:
+    """Read a file written by :func:`save_demonstrations` (never unpickles)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DemoFileError(f"demonstration file {str(path)!r} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in FIELDS}
+            metadata = json.loads(str(data["metadata"]))
+    except (KeyError, ValueError, OSError) as exc:
+        raise DemoFileError(f"{path}: not a demonstration file ({exc})") from exc
+    n = arrays["obs"].shape[0]
+    if n == 0 or any(a.shape[0] != n for a in arrays.values()):
+        raise DemoFileError(f"{path}: arrays are empty or of different lengths")
+    metadata["source"] = str(path)
+    return Demonstrations(
+        obs=arrays["obs"].astype(np.float32),
+        action=arrays["action"].astype(np.int64),
+        reward=arrays["reward"].astype(np.float64),
+        next_obs=arrays["next_obs"].astype(np.float32),
+        terminated=arrays["terminated"].astype(np.bool_),
+        metadata=metadata,
+    )
+
+
+__all__ = ["DemoFileError", "Demonstrations", "load_demonstrations", "save_demonstrations"]
