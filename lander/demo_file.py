@@ -59,18 +59,21 @@ class Demonstrations:
             )
 
 
+def metadata_for(config: EnvConfig) -> dict[str, Any]:
+    """The metadata that ties transitions to an environment's spaces."""
+    return {
+        "env_config": config.to_dict(),
+        "observation": config.observation,
+        "action_thrust_n": ActionSet.from_config(config).thrust_n.tolist(),
+    }
+
+
 def save_demonstrations(
     path: str | Path, demos: Demonstrations, config: EnvConfig, extra: dict[str, Any] | None = None
 ) -> Path:
     """Write demonstrations with the metadata that :meth:`check_compatible` reads."""
     path = Path(path)
-    metadata = {
-        **(extra or {}),
-        "env_config": config.to_dict(),
-        "observation": config.observation,
-        "action_thrust_n": ActionSet.from_config(config).thrust_n.tolist(),
-        "n_transitions": len(demos),
-    }
+    metadata = {**(extra or {}), **metadata_for(config), "n_transitions": len(demos)}
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("wb") as f:
         np.savez_compressed(
@@ -105,4 +108,10 @@ def load_demonstrations(path: str | Path) -> Demonstrations:
     )
 
 
-__all__ = ["DemoFileError", "Demonstrations", "load_demonstrations", "save_demonstrations"]
+__all__ = [
+    "DemoFileError",
+    "Demonstrations",
+    "load_demonstrations",
+    "metadata_for",
+    "save_demonstrations",
+]

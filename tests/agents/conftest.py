@@ -1,0 +1,33 @@
+import numpy as np
+import pytest
+import torch
+
+from lander.config import EnvConfig, make_config
+from lander.demo_file import Demonstrations, metadata_for, save_demonstrations
+from lander.vector import PoweredDescentVectorEnv
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    torch.set_num_threads(1)
+
+
+def synthetic_demos(config: EnvConfig, n_steps: int = 300, seed: int = 0) -> Demonstrations:
+    """Transitions of a fixed action sequence, stored exactly as the agent would see them."""
+    env = PoweredDescentVectorEnv(1, config=config)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(n_steps):
+        a = rng.integers(env.actions.n, size=1)
+        nxt, r, term, _, info = env.step(a)
+        rows.append((obs[0], a[0], r[0], info["final_obs"][0], term[0]))
+        obs = nxt
+    o, a, r, n, t = (np.array(x) for x in zip(*rows, strict=True))
+    return Demonstrations(o, a, r, n, t, metadata_for(config))
+
+
+@pytest.fixture
+def demo_file(tmp_path):
+    config = make_config("nominal")
+    return save_demonstrations(tmp_path / "demos.npz", synthetic_demos(config), config)
