@@ -99,11 +99,27 @@ def _validate(c: DQNConfig) -> None:
         _fail("replay_capacity", c.replay_capacity, f">= batch_size = {c.batch_size}")
 
 
-def _set(n1: int, n2: int, n3: int, lr: float, c: int, e0: float, ne: int, g: float, k: int,
-         k_demo: int = 0) -> DQNConfig:
+def _set(
+    n1: int,
+    n2: int,
+    n3: int,
+    lr: float,
+    c: int,
+    e0: float,
+    ne: int,
+    g: float,
+    k: int,
+    k_demo: int = 0,
+) -> DQNConfig:
     return DQNConfig(
-        hidden=(n1, n2, n3), lr=lr, target_sync_steps=c, eps_start=e0, eps_decay_episodes=ne,
-        gamma=g, batch_size=k, k_demo=k_demo,
+        hidden=(n1, n2, n3),
+        lr=lr,
+        target_sync_steps=c,
+        eps_start=e0,
+        eps_decay_episodes=ne,
+        gamma=g,
+        batch_size=k,
+        k_demo=k_demo,
     )
 
 

@@ -36,18 +36,27 @@ from lander.vector import PoweredDescentVectorEnv
 
 CHECKPOINT_NAME = "checkpoint.pt"
 CHECKPOINT_FORMAT = 1
-# Streams per seed, in SeedSequence.spawn order.
-_STREAMS = ("init", "explore", "sample", "env")
 
 
-def seed_streams(seed: int) -> dict[str, np.random.Generator | int]:
-    """The per-seed random streams: generators for init/explore/sample, an env seed."""
-    children = np.random.SeedSequence(seed).spawn(len(_STREAMS))
-    streams: dict[str, np.random.Generator | int] = {
-        name: np.random.default_rng(child) for name, child in zip(_STREAMS, children)
-    }
-    streams["env"] = int(children[3].generate_state(1)[0])
-    return streams
+@dataclass(frozen=True)
+class SeedStreams:
+    """A seed's independent random streams (SeedSequence children, so never overlapping)."""
+
+    init: np.random.Generator
+    explore: np.random.Generator
+    sample: np.random.Generator
+    env_seed: int
+
+
+def seed_streams(seed: int) -> SeedStreams:
+    """The random streams of one seed: network init, exploration, minibatches, environment."""
+    init, explore, sample, env = np.random.SeedSequence(seed).spawn(4)
+    return SeedStreams(
+        np.random.default_rng(init),
+        np.random.default_rng(explore),
+        np.random.default_rng(sample),
+        int(env.generate_state(1)[0]),
+    )
 
 
 @dataclass
@@ -100,20 +109,22 @@ class DQNTrainer:
         self.n_episodes = n_episodes
         k = len(self.seeds)
         streams = [seed_streams(s) for s in self.seeds]
-        self.explore_rngs = [s["explore"] for s in streams]
-        self.sample_rngs = [s["sample"] for s in streams]
+        self.explore_rngs = [s.explore for s in streams]
+        self.sample_rngs = [s.sample for s in streams]
         self.env = PoweredDescentVectorEnv(k, config=env_config)
-        self.obs, _ = self.env.reset(seed=[int(s["env"]) for s in streams])  # type: ignore[arg-type]
+        self.obs, _ = self.env.reset(seed=[s.env_seed for s in streams])
         self.n_actions = self.env.actions.n
         sizes = [env_config.obs_dim, *config.hidden, self.n_actions]
-        self.params = [p.requires_grad_() for p in init_params(sizes, [s["init"] for s in streams])]  # type: ignore[misc]
+        self.params = [p.requires_grad_() for p in init_params(sizes, [s.init for s in streams])]
         self.target = [p.detach().clone() for p in self.params]
         self.optimizer = torch.optim.RMSprop(
             self.params, lr=config.lr, alpha=config.rms_alpha, eps=config.rms_eps
         )
         self.memory = ReplayMemory(k, config.replay_capacity, env_config.obs_dim)
-        self.demos = None if demos is None else DemoMemory(
-            demos.obs, demos.action, demos.reward, demos.next_obs, demos.terminated
+        self.demos = (
+            None
+            if demos is None
+            else DemoMemory(demos.obs, demos.action, demos.reward, demos.next_obs, demos.terminated)
         )
         self.global_step = 0
         self.episode_count = [0] * k
@@ -143,7 +154,9 @@ class DQNTrainer:
 
     def sample_batch(self) -> Batch:
         c = self.config
-        index = np.stack([rng.integers(0, self.memory.size, c.batch_size) for rng in self.sample_rngs])
+        index = np.stack(
+            [rng.integers(0, self.memory.size, c.batch_size) for rng in self.sample_rngs]
+        )
         batch = self.memory.gather(torch.from_numpy(index))
         if self.demos is not None and c.k_demo > 0:
             demo_index = np.stack(
@@ -243,7 +256,9 @@ class DQNTrainer:
         """
         start_step, t0 = self.global_step, time.perf_counter()
         last_t, last_step = t0, self.global_step
-        while not self.finished and (max_steps is None or self.global_step - start_step < max_steps):
+        while not self.finished and (
+            max_steps is None or self.global_step - start_step < max_steps
+        ):
             self.step()
             if checkpoint_dir is not None and self.global_step % checkpoint_every_steps == 0:
                 self.save_checkpoint(checkpoint_dir)
@@ -339,9 +354,7 @@ class DQNTrainer:
             gen.bit_generator.state = rng_state
         for gen, rng_state in zip(trainer.sample_rngs, state["sample_rngs"], strict=True):
             gen.bit_generator.state = rng_state
-        env_state = {
-            k: (v if k == "rng_states" else v.numpy()) for k, v in state["env"].items()
-        }
+        env_state = {k: (v if k == "rng_states" else v.numpy()) for k, v in state["env"].items()}
         trainer.env.set_state(env_state)
         trainer.obs = state["obs"].numpy().copy()
         trainer.rows = list(state["rows"])
@@ -372,4 +385,4 @@ def train(
     return trainer.result()
 
 
-__all__ = ["DQNTrainer", "TrainResult", "episodes_frame", "seed_streams", "train"]
+__all__ = ["DQNTrainer", "SeedStreams", "TrainResult", "episodes_frame", "seed_streams", "train"]

@@ -7,6 +7,7 @@ on seed k's slice (on CPU ``bmm`` gives bitwise-identical rows for K = 1 and K =
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -15,9 +16,7 @@ import torch
 Params = list[torch.Tensor]  # [W1, b1, W2, b2, ...]
 
 
-def init_params(
-    layer_sizes: Sequence[int], rngs: Sequence[np.random.Generator]
-) -> Params:
+def init_params(layer_sizes: Sequence[int], rngs: Sequence[np.random.Generator]) -> Params:
     """Glorot-uniform weights and zero biases (the Keras defaults), one seed per generator.
 
     Args:
@@ -25,7 +24,7 @@ def init_params(
         rngs: one generator per seed; seed k's weights are drawn from ``rngs[k]`` only.
     """
     params: Params = []
-    for n_in, n_out in zip(layer_sizes[:-1], layer_sizes[1:], strict=True):
+    for n_in, n_out in itertools.pairwise(layer_sizes):
         limit = np.sqrt(6.0 / (n_in + n_out))
         w = np.stack([rng.uniform(-limit, limit, size=(n_in, n_out)) for rng in rngs])
         params.append(torch.tensor(w, dtype=torch.float32))

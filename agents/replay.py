@@ -8,6 +8,7 @@ indices each seed's own generator draws.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -23,7 +24,9 @@ class Batch:
 
     @staticmethod
     def cat(a: Batch, b: Batch) -> Batch:
-        return Batch(*(torch.cat([x, y], dim=1) for x, y in zip(a.astuple(), b.astuple())))
+        return Batch(
+            *(torch.cat([x, y], dim=1) for x, y in zip(a.astuple(), b.astuple(), strict=True))
+        )
 
     def astuple(self) -> tuple[torch.Tensor, ...]:
         return (self.obs, self.action, self.reward, self.next_obs, self.done)
@@ -72,24 +75,35 @@ class ReplayMemory:
             self.done[r, index],
         )
 
-    def state_dict(self) -> dict[str, object]:
+    def state_dict(self) -> dict[str, Any]:
         return {
-            "obs": self.obs, "action": self.action, "reward": self.reward,
-            "next_obs": self.next_obs, "done": self.done,
-            "position": self.position, "size": self.size,
+            "obs": self.obs,
+            "action": self.action,
+            "reward": self.reward,
+            "next_obs": self.next_obs,
+            "done": self.done,
+            "position": self.position,
+            "size": self.size,
         }
 
-    def load_state_dict(self, state: dict[str, object]) -> None:
+    def load_state_dict(self, state: dict[str, Any]) -> None:
         for name in ("obs", "action", "reward", "next_obs", "done"):
-            getattr(self, name).copy_(state[name])  # type: ignore[arg-type]
-        self.position = int(state["position"])  # type: ignore[call-overload]
-        self.size = int(state["size"])  # type: ignore[call-overload]
+            getattr(self, name).copy_(state[name])
+        self.position = int(state["position"])
+        self.size = int(state["size"])
 
 
 class DemoMemory:
     """A fixed memory of demonstration transitions shared (read-only) by all seeds."""
 
-    def __init__(self, obs, action, reward, next_obs, terminated) -> None:  # type: ignore[no-untyped-def]
+    def __init__(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+    ) -> None:
         self.obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         self.action = torch.as_tensor(np.asarray(action, dtype=np.int64))
         self.reward = torch.as_tensor(np.asarray(reward, dtype=np.float32))
@@ -99,8 +113,11 @@ class DemoMemory:
 
     def gather(self, index: torch.Tensor) -> Batch:
         return Batch(
-            self.obs[index], self.action[index], self.reward[index],
-            self.next_obs[index], self.done[index],
+            self.obs[index],
+            self.action[index],
+            self.reward[index],
+            self.next_obs[index],
+            self.done[index],
         )
 
 

@@ -77,7 +77,8 @@ def save_demonstrations(
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("wb") as f:
         np.savez_compressed(
-            f, metadata=np.array(json.dumps(metadata)),
+            f,
+            metadata=np.array(json.dumps(metadata)),
             **{name: getattr(demos, name) for name in FIELDS},
         )
     return path

@@ -185,12 +185,18 @@ class PoweredDescentVectorEnv(VectorEnv[NDArray[np.float32], Any, Any]):
         self._obs = obs
         return obs, out.reward, out.terminated, out.truncated, info
 
-
     # ------------------------------------------------------------- checkpoints
 
     _SIM_ARRAYS = (
-        "position", "velocity", "mass", "mass0", "v0_norm", "steps",
-        "min_glideslope", "episode_return", "disturbance",
+        "position",
+        "velocity",
+        "mass",
+        "mass0",
+        "v0_norm",
+        "steps",
+        "min_glideslope",
+        "episode_return",
+        "disturbance",
     )
 
     def get_state(self) -> dict[str, Any]:

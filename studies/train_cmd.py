@@ -36,7 +36,9 @@ def parse_seeds(text: str) -> list[int]:
             else:
                 seeds.append(int(part))
     except ValueError:
-        raise ValueError(f"--seeds {text!r}: expected a range like 0-7 or a list like 1,4,9") from None
+        raise ValueError(
+            f"--seeds {text!r}: expected a range like 0-7 or a list like 1,4,9"
+        ) from None
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"--seeds {text!r}: seeds must be distinct and at least one")
     return seeds
@@ -56,13 +58,21 @@ def parse_assignments(items: list[str], option: str) -> dict[str, Any]:
     return out
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: Any) -> None:
     p = sub.add_parser("train", help="train DQN seeds of a preset and test them")
     p.add_argument("--preset", choices=sorted(PRESETS), default="reward-optimised")
-    p.add_argument("--state", choices=["shaped", "raw"], default=None,
-                   help="observation type (default: the preset's)")
-    p.add_argument("--scenario", choices=sorted(SCENARIOS), default=None,
-                   help="environment scenario (default: the preset's)")
+    p.add_argument(
+        "--state",
+        choices=["shaped", "raw"],
+        default=None,
+        help="observation type (default: the preset's)",
+    )
+    p.add_argument(
+        "--scenario",
+        choices=sorted(SCENARIOS),
+        default=None,
+        help="environment scenario (default: the preset's)",
+    )
     p.add_argument("--episodes", type=int, default=4000, help="training episodes per seed")
     p.add_argument("--seeds", default="0-7", help="e.g. 0-7 or 1,4,9")
     p.add_argument("--out", type=Path, required=True, help="output directory")
@@ -70,10 +80,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--demos", type=Path, default=None, help="demonstration file (Algorithm 2)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
-    p.add_argument("--agent", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a DQN hyperparameter (repeatable)")
-    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
-                   help="override an environment field (repeatable)")
+    p.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a DQN hyperparameter (repeatable)",
+    )
+    p.add_argument(
+        "--env",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override an environment field (repeatable)",
+    )
     p.add_argument("--checkpoint-every", type=int, default=50_000, help="steps between checkpoints")
     p.set_defaults(func=run)
 
@@ -96,24 +116,36 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     has_checkpoint = (out / CHECKPOINT_NAME).is_file()
     if has_checkpoint and not args.resume:
-        raise ValueError(f"{out} already holds a run; pass --resume to continue it or pick another --out")
+        raise ValueError(
+            f"{out} already holds a run; pass --resume to continue it or pick another --out"
+        )
     if args.resume and has_checkpoint:
         trainer = DQNTrainer.load_checkpoint(out, demos)
         _check_same_run(trainer, agent, env_config, seeds, args.episodes)
     else:
         trainer = DQNTrainer(agent, env_config, seeds, args.episodes, demos)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "run.json").write_text(json.dumps({
-        "preset": args.preset, "agent": agent.to_dict(), "env": env_config.to_dict(),
-        "seeds": seeds, "episodes": args.episodes,
-        "demos": None if args.demos is None else str(args.demos),
-    }, indent=2))
+    (out / "run.json").write_text(
+        json.dumps(
+            {
+                "preset": args.preset,
+                "agent": agent.to_dict(),
+                "env": env_config.to_dict(),
+                "seeds": seeds,
+                "episodes": args.episodes,
+                "demos": None if args.demos is None else str(args.demos),
+            },
+            indent=2,
+        )
+    )
     total = args.episodes * len(seeds)
-    bar = tqdm(total=total, initial=len(trainer.rows), unit="ep", desc="training", dynamic_ncols=True)
+    bar = tqdm(
+        total=total, initial=len(trainer.rows), unit="ep", desc="training", dynamic_ncols=True
+    )
 
     def progress(t: DQNTrainer, steps_per_s: float) -> None:
         bar.update(len(t.rows) - bar.n)
-        recent = [r["return"] for r in t.rows[-50 * len(seeds):]]
+        recent = [r["return"] for r in t.rows[-50 * len(seeds) :]]
         mean = sum(recent) / len(recent) if recent else float("nan")
         bar.set_postfix(mean_return=f"{mean:.1f}", steps_per_s=f"{steps_per_s * len(seeds):.0f}")
 
@@ -129,10 +161,13 @@ def run(args: argparse.Namespace) -> int:
         sections, frames = [], []
         for i, seed in enumerate(seeds):
             if seed in result.diverged:
-                sections.append(f"## seed {seed}\n\ndiverged during episode {result.diverged[seed]}\n")
+                sections.append(
+                    f"## seed {seed}\n\ndiverged during episode {result.diverged[seed]}\n"
+                )
                 continue
-            _, frame = evaluate(greedy_policy(result.params, i), args.test_episodes,
-                                config=env_config, seed=seed)
+            _, frame = evaluate(
+                greedy_policy(result.params, i), args.test_episodes, config=env_config, seed=seed
+            )
             frame.insert(0, "seed", seed)
             frames.append(frame)
             sections.append(f"## seed {seed}\n\n{terminal_table_markdown(frame)}\n")
@@ -140,7 +175,9 @@ def run(args: argparse.Namespace) -> int:
             pooled = pd.concat(frames, ignore_index=True)
             pooled.to_parquet(out / "test_episodes.parquet", index=False)
             sections.insert(0, f"## all seeds\n\n{terminal_table_markdown(pooled)}\n")
-        text = f"# Test episodes: {args.preset}, {args.test_episodes} per seed\n\n" + "\n".join(sections)
+        text = f"# Test episodes: {args.preset}, {args.test_episodes} per seed\n\n" + "\n".join(
+            sections
+        )
         (out / "test_table.md").write_text(text)
         print(text.split("## seed")[0])
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -148,7 +185,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_same_run(trainer: DQNTrainer, agent: Any, env: EnvConfig, seeds: list[int], episodes: int) -> None:
+def _check_same_run(
+    trainer: DQNTrainer, agent: Any, env: EnvConfig, seeds: list[int], episodes: int
+) -> None:
     problems = []
     if trainer.config != agent:
         diff = [k for k, v in agent.to_dict().items() if trainer.config.to_dict()[k] != v]
@@ -161,4 +200,6 @@ def _check_same_run(trainer: DQNTrainer, agent: Any, env: EnvConfig, seeds: list
     if trainer.n_episodes != episodes:
         problems.append(f"episodes differ (stored {trainer.n_episodes})")
     if problems:
-        raise ValueError("--resume: the stored run does not match these options: " + "; ".join(problems))
+        raise ValueError(
+            "--resume: the stored run does not match these options: " + "; ".join(problems)
+        )

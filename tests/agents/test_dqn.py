@@ -14,8 +14,16 @@ from lander.demo_file import DemoFileError, load_demonstrations, save_demonstrat
 
 from .conftest import synthetic_demos
 
-SMALL = DQNConfig(hidden=(16, 12), lr=1e-3, target_sync_steps=10, eps_start=0.5,
-                  eps_decay_episodes=4, gamma=0.9, batch_size=8, replay_capacity=2000)
+SMALL = DQNConfig(
+    hidden=(16, 12),
+    lr=1e-3,
+    target_sync_steps=10,
+    eps_start=0.5,
+    eps_decay_episodes=4,
+    gamma=0.9,
+    batch_size=8,
+    replay_capacity=2000,
+)
 ENV = make_config("nominal")
 
 
@@ -28,8 +36,13 @@ def test_td_targets_on_a_hand_made_minibatch():
     trainer = DQNTrainer(SMALL, ENV, [0], 1)
     obs = torch.randn(1, 4, 5)
     nxt = torch.randn(1, 4, 5)
-    batch = Batch(obs, torch.tensor([[0, 3, 26, 5]]), torch.tensor([[1.0, -2.0, 0.5, 0.0]]),
-                  nxt, torch.tensor([[0.0, 1.0, 0.0, 1.0]]))
+    batch = Batch(
+        obs,
+        torch.tensor([[0, 3, 26, 5]]),
+        torch.tensor([[1.0, -2.0, 0.5, 0.0]]),
+        nxt,
+        torch.tensor([[0.0, 1.0, 0.0, 1.0]]),
+    )
     per_seed, finite = trainer.td_loss(batch)
     with torch.no_grad():
         q = forward(trainer.params, obs)[0].numpy()
@@ -44,7 +57,9 @@ def test_target_network_is_copied_every_c_steps():
     trainer = DQNTrainer(SMALL, ENV, [0, 1], 5)
     for step in range(1, 41):
         trainer.step()
-        same = all(torch.equal(p.detach(), t) for p, t in zip(trainer.params, trainer.target, strict=True))
+        same = all(
+            torch.equal(p.detach(), t) for p, t in zip(trainer.params, trainer.target, strict=True)
+        )
         if step >= SMALL.batch_size:  # learning has started: params move every step
             assert same == (step % SMALL.target_sync_steps == 0), step
 
@@ -118,8 +133,9 @@ def test_checkpoint_resume_is_bit_for_bit(tmp_path, demo_file):
     del interrupted
     resumed = DQNTrainer.load_checkpoint(tmp_path, demos)
     assert resumed.run()
-    pd.testing.assert_frame_equal(straight.result().episodes, resumed.result().episodes,
-                                  check_exact=True)
+    pd.testing.assert_frame_equal(
+        straight.result().episodes, resumed.result().episodes, check_exact=True
+    )
     assert_params_equal(straight.params, resumed.params)
     assert_params_equal(straight.target, resumed.target)
 
@@ -149,9 +165,16 @@ def test_every_preset_smoke(name, tmp_path):
 
 @pytest.mark.parametrize(
     ("overrides", "field"),
-    [({"batch_size": 0}, "batch_size"), ({"lr": 0.0}, "lr"), ({"lr": -1e-3}, "lr"),
-     ({"hidden": (16, 0)}, "hidden"), ({"hidden": ()}, "hidden"), ({"gamma": 1.5}, "gamma"),
-     ({"k_demo": -1}, "k_demo"), ({"eps_start": 2.0}, "eps_start")],
+    [
+        ({"batch_size": 0}, "batch_size"),
+        ({"lr": 0.0}, "lr"),
+        ({"lr": -1e-3}, "lr"),
+        ({"hidden": (16, 0)}, "hidden"),
+        ({"hidden": ()}, "hidden"),
+        ({"gamma": 1.5}, "gamma"),
+        ({"k_demo": -1}, "k_demo"),
+        ({"eps_start": 2.0}, "eps_start"),
+    ],
 )
 def test_invalid_hyperparameters(overrides, field):
     with pytest.raises(AgentConfigError, match=field):

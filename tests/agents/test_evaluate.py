@@ -18,7 +18,7 @@ def test_evaluation_does_not_depend_on_the_batch_size():
     result = train(SMALL, make_config("nominal"), [0, 1], 2)
     policy = greedy_policy(result.params, 1)
     t1, f1 = evaluate(policy, 25, seed=3, num_envs=4)
-    t2, f2 = evaluate(policy, 25, seed=3, num_envs=25)
+    _, f2 = evaluate(policy, 25, seed=3, num_envs=25)
     pd.testing.assert_frame_equal(f1, f2, check_exact=True)
     assert list(f1["episode"]) == list(range(25))
     assert t1.shape == (4, 4) and t1.attrs["episodes"] == 25
@@ -28,8 +28,23 @@ def test_evaluation_does_not_depend_on_the_batch_size():
 
 def test_lander_train_writes_outputs_and_resumes(tmp_path, capsys):
     out = tmp_path / "run"
-    args = ["train", "--preset", "untuned", "--episodes", "3", "--seeds", "0-1", "--out", str(out),
-            "--test-episodes", "5", "--agent", "batch_size=16", "--agent", "hidden=[16,16,16]"]
+    args = [
+        "train",
+        "--preset",
+        "untuned",
+        "--episodes",
+        "3",
+        "--seeds",
+        "0-1",
+        "--out",
+        str(out),
+        "--test-episodes",
+        "5",
+        "--agent",
+        "batch_size=16",
+        "--agent",
+        "hidden=[16,16,16]",
+    ]
     assert main(args) == 0
     episodes = pd.read_parquet(out / "episodes.parquet")
     assert len(episodes) == 6 and set(episodes.seed) == {0, 1}
@@ -43,7 +58,9 @@ def test_lander_train_writes_outputs_and_resumes(tmp_path, capsys):
     assert main([*args[:-4], "--agent", "batch_size=32", "--resume"]) == 2
 
 
-@pytest.mark.parametrize(("seeds", "ok"), [("0-3", True), ("1,4,9", True), ("x", False), ("1,1", False)])
+@pytest.mark.parametrize(
+    ("seeds", "ok"), [("0-3", True), ("1,4,9", True), ("x", False), ("1,1", False)]
+)
 def test_seed_parsing(seeds, ok):
     from studies.train_cmd import parse_seeds
 
@@ -59,7 +76,8 @@ def test_reward_optimised_learns_within_300_episodes():
     from agents.config import PRESET_ENVIRONMENTS, get_preset
 
     scenario, overrides = PRESET_ENVIRONMENTS["reward-optimised"]
-    result = train(get_preset("reward-optimised"), make_config(scenario, **overrides),
-                   list(range(8)), 300)
+    result = train(
+        get_preset("reward-optimised"), make_config(scenario, **overrides), list(range(8)), 300
+    )
     curve = result.episodes.groupby("episode")["return"].mean().to_numpy()
     assert np.mean(curve[-50:]) > np.mean(curve[:50]) + 20.0
