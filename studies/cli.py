@@ -6,6 +6,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from studies.errors import StudyError
+
 
 def _cmd_rollout(args: argparse.Namespace) -> int:
     from lander.rollout import random_rollout
@@ -25,19 +27,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     from lander.config import SCENARIOS
 
-    for name, help_text in (
-        ("rollout", "fly random-policy episodes and print the terminal-state table"),
-        ("quickstart", "a short demonstration of the platform on embedded defaults"),
-    ):
-        p = sub.add_parser(name, help=help_text)
-        p.add_argument("--episodes", type=int, default=200, help="episodes to fly")
-        p.add_argument("--scenario", choices=sorted(SCENARIOS), default="nominal")
-        p.add_argument("--seed", type=int, default=0)
-        p.set_defaults(func=_cmd_rollout)
+    p = sub.add_parser("rollout", help="fly random-policy episodes, print the terminal table")
+    p.add_argument("--episodes", type=int, default=200, help="episodes to fly")
+    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="nominal")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_rollout)
 
-    from studies import train_cmd
+    from studies import sweep_cmd, train_cmd
 
     train_cmd.add_parser(sub)
+    sweep_cmd.add_parsers(sub)
     return parser
 
 
@@ -46,7 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, FileNotFoundError, KeyError) as exc:
+    except (ValueError, FileNotFoundError, KeyError, StudyError) as exc:
         print(f"lander {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,405 @@
+"""The study engine: one driver owns the Optuna study (ask/tell), Ray trains the seeds.
+
+For every trial the driver asks Optuna for parameters, creates the trial's MLflow parent
+run, and submits the trial's seeds as Ray tasks (``seeds_per_task`` seeds per task, each
+trained as one batch). It keeps ``trials_in_flight`` trials running, and when all tasks of
+a trial are back it reduces the seed losses to the trial loss (upper end of the bootstrap
+CI), tells Optuna, and closes the parent run. Running the same command again resumes:
+finished trials are kept; trials a killed driver left RUNNING are failed, marked
+``interrupted`` and their parameters re-enqueued, so nothing counts twice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import optuna
+from mlflow.entities import Metric, Param
+from mlflow.tracking import MlflowClient
+from optuna.trial import FrozenTrial, TrialState
+
+from studies.errors import StudyError
+from studies.losses import bootstrap_random_state, trial_loss
+from studies.spec import StudySpec
+from studies.worker import SeedTask, SeedTaskResult, train_seed_batch
+
+
+@dataclass
+class SweepOptions:
+    n_trials: int | None = None
+    storage: str | None = None
+    tracking_uri: str | None = None
+    ray_address: str | None = None
+    root: Path = Path("runs")
+    """Where default storages live."""
+
+
+@dataclass
+class Progress:
+    done: int
+    total: int
+    running: int
+    best: float | None
+    seeds_per_s: float
+
+
+@dataclass
+class SweepSummary:
+    study_name: str
+    storage: str
+    tracking_uri: str
+    experiment_id: str
+    finished: int
+    best_value: float | None
+    best_params: dict[str, Any] = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------- storages
+
+
+def default_storage(root: Path) -> str:
+    return f"sqlite:///{(root / 'optuna.db').resolve()}"
+
+
+def default_tracking_uri(root: Path) -> str:
+    return f"sqlite:///{(root / 'mlflow.db').resolve()}"
+
+
+def open_storage(url: str) -> optuna.storages.BaseStorage:
+    """An Optuna storage from a URL: any RDB URL, or ``journal:PATH`` for a journal file."""
+    try:
+        if url.startswith("journal:"):
+            path = Path(url[len("journal:") :]).expanduser()
+            path.parent.mkdir(parents=True, exist_ok=True)
+            backend = optuna.storages.journal.JournalFileBackend(str(path))
+            return optuna.storages.JournalStorage(backend)
+        if url.startswith("sqlite:///"):
+            Path(url[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
+        return optuna.storages.RDBStorage(url, engine_kwargs=_engine_kwargs(url))
+    except Exception as exc:  # every backend raises its own types
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise StudyError(f"storage {url!r} cannot be opened: {first}") from None
+
+
+def _engine_kwargs(url: str) -> dict[str, Any]:
+    if url.startswith("sqlite"):
+        return {"connect_args": {"timeout": 60}}
+    return {"pool_pre_ping": True}
+
+
+def open_tracking(uri: str) -> MlflowClient:
+    client = MlflowClient(uri)
+    try:
+        client.search_experiments(max_results=1)
+    except Exception as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise StudyError(f"tracking URI {uri!r} cannot be used: {first}") from None
+    return client
+
+
+def ensure_ray(address: str | None) -> None:
+    """Start a local Ray, or join ``address`` (or RAY_ADDRESS); reuse one already running."""
+    import ray
+
+    if ray.is_initialized():
+        return
+    try:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    except Exception as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise StudyError(f"cannot reach Ray at {address!r}: {first}") from None
+
+
+# ------------------------------------------------------------------------ samplers
+
+
+def make_sampler(spec: StudySpec) -> optuna.samplers.BaseSampler:
+    if spec.kind == "grid":
+        return optuna.samplers.GridSampler(dict(spec.grid), seed=spec.sampler.seed)
+    s = spec.sampler
+    return optuna.samplers.TPESampler(
+        seed=s.seed, multivariate=s.multivariate, constant_liar=s.constant_liar,
+        n_startup_trials=s.n_startup_trials,
+    )
+
+
+def suggest(trial: optuna.Trial, spec: StudySpec) -> dict[str, Any]:
+    """Ask for every parameter of the spec (define-by-run)."""
+    if spec.kind == "grid":
+        return {name: trial.suggest_categorical(name, values) for name, values in spec.grid.items()}
+    params: dict[str, Any] = {}
+    for name, p in spec.search_space.items():
+        if p.type == "categorical":
+            assert p.choices is not None
+            params[name] = trial.suggest_categorical(name, p.choices)
+        elif p.type == "int":
+            assert p.low is not None and p.high is not None
+            params[name] = trial.suggest_int(
+                name, int(p.low), int(p.high), step=int(p.step or 1), log=p.log
+            )
+        else:
+            assert p.low is not None and p.high is not None
+            params[name] = trial.suggest_float(name, p.low, p.high, step=p.step, log=p.log)
+    return params
+
+
+# -------------------------------------------------------------------------- driver
+
+
+def _finished(trials: list[FrozenTrial]) -> list[FrozenTrial]:
+    return [
+        t for t in trials
+        if t.state == TrialState.COMPLETE
+        or (t.state == TrialState.FAIL and not t.user_attrs.get("interrupted"))
+    ]
+
+
+@dataclass
+class _InFlight:
+    trial: optuna.Trial
+    run_id: str
+    refs: list[Any]
+    results: list[SeedTaskResult] = field(default_factory=list)
+    error: str | None = None
+
+
+class StudyDriver:
+    """Runs one study to its trial count; see the module docstring."""
+
+    def __init__(self, spec: StudySpec, options: SweepOptions) -> None:
+        self.spec = spec
+        self.root = options.root
+        self.storage_url = options.storage or spec.storage or default_storage(options.root)
+        self.tracking_uri = options.tracking_uri or spec.tracking_uri or default_tracking_uri(
+            options.root
+        )
+        self.n_trials = options.n_trials or spec.total_trials
+        self.ray_address = options.ray_address
+        # Everything that can fail is opened before any work starts.
+        self.storage = open_storage(self.storage_url)
+        self.client = open_tracking(self.tracking_uri)
+        self.study = self._load_study()
+        self.experiment_id = self._experiment()
+
+    def _load_study(self) -> optuna.Study:
+        names = {s.study_name for s in optuna.get_all_study_summaries(self.storage)}
+        fingerprint = self.spec.fingerprint()
+        if self.spec.name in names:
+            study = optuna.load_study(
+                study_name=self.spec.name, storage=self.storage, sampler=make_sampler(self.spec)
+            )
+            stored = study.user_attrs.get("lander_fingerprint")
+            if stored is not None and stored != fingerprint:
+                diff = sorted(k for k in fingerprint if stored.get(k) != fingerprint[k])
+                raise StudyError(
+                    f"study {self.spec.name!r} in {self.storage_url} was created with other "
+                    f"settings ({', '.join(diff)}); rename the study or restore its spec"
+                )
+            return study
+        study = optuna.create_study(
+            study_name=self.spec.name, storage=self.storage, sampler=make_sampler(self.spec),
+            direction="minimize",
+        )
+        study.set_user_attr("lander_fingerprint", fingerprint)
+        study.set_user_attr("seeds", self.spec.seed_list)
+        return study
+
+    def _experiment(self) -> str:
+        found = self.client.get_experiment_by_name(self.spec.name)
+        if found is not None:
+            return str(found.experiment_id)
+        artifacts = (self.root / "mlartifacts" / self.spec.name).resolve()
+        artifacts.mkdir(parents=True, exist_ok=True)
+        return str(self.client.create_experiment(
+            self.spec.name, artifact_location=artifacts.as_uri(),
+            tags={"lander.kind": self.spec.kind},
+        ))
+
+    # --------------------------------------------------------------- resume
+
+    def recover(self) -> int:
+        """Fail and re-enqueue trials a killed driver left RUNNING; close stale runs."""
+        recovered = 0
+        for t in self.study.get_trials(deepcopy=False):
+            run_id = t.user_attrs.get("mlflow_run_id")
+            if t.state == TrialState.RUNNING:
+                self.study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
+                self.study.tell(t.number, state=TrialState.FAIL)
+                self.study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
+                if run_id:
+                    self._close_interrupted(run_id)
+                recovered += 1
+            elif run_id and t.state in (TrialState.COMPLETE, TrialState.FAIL):
+                run = self.client.get_run(run_id)
+                if run.info.status == "RUNNING":  # killed between tell and closing the run
+                    self._close_parent(run_id, t)
+        return recovered
+
+    def _close_interrupted(self, run_id: str) -> None:
+        self.client.set_tag(run_id, "lander.interrupted", "true")
+        self.client.set_terminated(run_id, "KILLED")
+        children = self.client.search_runs(
+            [self.experiment_id], f"tags.mlflow.parentRunId = '{run_id}'"
+        )
+        for child in children:
+            self.client.set_tag(child.info.run_id, "lander.interrupted", "true")
+            if child.info.status == "RUNNING":
+                self.client.set_terminated(child.info.run_id, "KILLED")
+
+    # ---------------------------------------------------------------- trials
+
+    def _launch(self) -> _InFlight:
+        import ray
+
+        trial = self.study.ask()
+        params = suggest(trial, self.spec)
+        agent, env = self.spec.configs(params)
+        trial.set_user_attr("hidden", list(agent.hidden))
+        run = self.client.create_run(
+            self.experiment_id,
+            run_name=f"trial-{trial.number}",
+            tags={"lander.study": self.spec.name, "lander.trial": str(trial.number),
+                  "lander.kind": "trial", "lander.optuna_storage": self.storage_url},
+        )
+        run_id = run.info.run_id
+        trial.set_user_attr("mlflow_run_id", run_id)
+        logged = {**{f"param.{k}": v for k, v in params.items()},
+                  **{f"agent.{k}": v for k, v in agent.to_dict().items()},
+                  "env.scenario": self.spec.scenario, "episodes": self.spec.episodes,
+                  "seeds": self.spec.seed_list, "loss": self.spec.loss}
+        self.client.log_batch(run_id, params=[Param(k, str(v)[:500]) for k, v in logged.items()])
+        par = self.spec.parallel
+        remote = ray.remote(num_cpus=par.threads_per_task, max_retries=0)(train_seed_batch)
+        seeds = self.spec.seed_list
+        refs = []
+        for start in range(0, len(seeds), par.seeds_per_task):
+            task = SeedTask(
+                study=self.spec.name, trial=trial.number, seeds=seeds[start : start + par.seeds_per_task],
+                agent=agent.to_dict(), env=env.to_dict(), episodes=self.spec.episodes,
+                loss=self.spec.loss, loss_last_n=self.spec.loss_last_n,
+                test_episodes=self.spec.test_episodes, threads=par.threads_per_task,
+                tracking_uri=self.tracking_uri, experiment_id=self.experiment_id,
+                parent_run_id=run_id, demos=self.spec.demos,
+            )
+            refs.append(remote.remote(task))
+        return _InFlight(trial, run_id, refs)
+
+    def _complete(self, job: _InFlight) -> float | None:
+        trial, spec = job.trial, self.spec
+        seed_losses: dict[int, float] = {}
+        diverged: dict[int, int] = {}
+        for r in job.results:
+            seed_losses.update(r.seed_losses)
+            diverged.update(r.diverged)
+        trial.set_user_attr("seed_losses", {str(k): v for k, v in sorted(seed_losses.items())})
+        reason = job.error
+        if reason is None and diverged:
+            reason = "diverged: " + ", ".join(f"seed {s} at episode {e}" for s, e in diverged.items())
+        if reason is not None:
+            trial.set_user_attr("fail_reason", reason)
+            frozen = self.study.tell(trial, state=TrialState.FAIL)
+            self._close_parent(job.run_id, frozen)
+            return None
+        b = spec.bootstrap
+        loss = trial_loss(
+            [seed_losses[s] for s in spec.seed_list],
+            bootstrap_random_state(spec.sampler.seed, trial.number),
+            method=b.method, n_resamples=b.n_resamples, confidence=b.confidence,
+        )
+        for key, value in dataclasses.asdict(loss).items():
+            trial.set_user_attr(f"loss_{key}", value)
+        frozen = self.study.tell(trial, loss.value)
+        self._close_parent(job.run_id, frozen)
+        return loss.value
+
+    def _close_parent(self, run_id: str, t: FrozenTrial) -> None:
+        ts = int(time.time() * 1000)
+        metrics = []
+        if t.state == TrialState.COMPLETE and t.value is not None:
+            metrics.append(Metric("loss", t.value, ts, 0))
+            for key in ("mean", "ci_low", "ci_high"):
+                if f"loss_{key}" in t.user_attrs:
+                    metrics.append(Metric(f"loss_{key}", t.user_attrs[f"loss_{key}"], ts, 0))
+        for seed, value in t.user_attrs.get("seed_losses", {}).items():
+            metrics.append(Metric(f"seed_loss_{seed}", value, ts, 0))
+        if metrics:
+            self.client.log_batch(run_id, metrics=metrics)
+        self.client.set_tag(run_id, "lander.state", t.state.name)
+        if "fail_reason" in t.user_attrs:
+            self.client.set_tag(run_id, "lander.fail_reason", t.user_attrs["fail_reason"][:5000])
+        self.client.set_terminated(run_id, "FINISHED" if t.state == TrialState.COMPLETE else "FAILED")
+
+    # ------------------------------------------------------------------ loop
+
+    def run(self, progress: Callable[[Progress], None] | None = None) -> SweepSummary:
+        import ray
+
+        self.recover()
+        ensure_ray(self.ray_address)
+        inflight: dict[Any, _InFlight] = {}  # ref -> job
+        jobs: list[_InFlight] = []
+        seeds_done, t0 = 0, time.perf_counter()
+        while True:
+            done = len(_finished(self.study.get_trials(deepcopy=False)))
+            while len(jobs) < self.spec.parallel.trials_in_flight and done + len(jobs) < self.n_trials:
+                job = self._launch()
+                jobs.append(job)
+                inflight.update({ref: job for ref in job.refs})
+            if progress is not None:
+                progress(Progress(done, self.n_trials, len(jobs), self._best(),
+                                  seeds_done / max(time.perf_counter() - t0, 1e-9)))
+            if not jobs:
+                break
+            ready, _ = ray.wait(list(inflight), num_returns=1)
+            for ref in ready:
+                job = inflight.pop(ref)
+                try:
+                    result = ray.get(ref)
+                    job.results.append(result)
+                    seeds_done += len(result.seed_losses) + len(result.diverged)
+                except Exception as exc:  # a task that crashed fails its trial, not the study
+                    job.error = f"task failed: {type(exc).__name__}: {str(exc).splitlines()[-1][:300]}"
+                    job.results.append(SeedTaskResult())
+                if len(job.results) == len(job.refs):
+                    self._complete(job)
+                    jobs.remove(job)
+        finished = _finished(self.study.get_trials(deepcopy=False))
+        best = self._best_trial()
+        return SweepSummary(
+            self.spec.name, self.storage_url, self.tracking_uri, self.experiment_id,
+            len(finished), None if best is None else best.value,
+            {} if best is None else dict(best.params),
+        )
+
+    def _best_trial(self) -> FrozenTrial | None:
+        complete = self.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        return min(complete, key=lambda t: t.value) if complete else None  # type: ignore[arg-type,return-value]
+
+    def _best(self) -> float | None:
+        best = self._best_trial()
+        return None if best is None else best.value
+
+
+def run_sweep(
+    spec: StudySpec, options: SweepOptions, progress: Callable[[Progress], None] | None = None
+) -> SweepSummary:
+    """Run (or resume) a study to its trial count and return where its results are."""
+    return StudyDriver(spec, options).run(progress)
+
+
+__all__ = [
+    "Progress",
+    "StudyDriver",
+    "StudyError",
+    "SweepOptions",
+    "SweepSummary",
+    "default_storage",
+    "default_tracking_uri",
+    "open_storage",
+    "run_sweep",
+]

@@ -1,0 +1,247 @@
+"""Study specifications: TOML files validated by pydantic (issue: study engine).
+
+A spec names the agent preset and environment scenario, the fixed seeds, the training
+budget, the loss, and either a TPE search space or a grid. Parameter names address the
+agent's hyperparameters directly (``lr``, ``gamma``, ``batch_size``, ...), hidden layer
+sizes as ``hidden_1`` .. ``hidden_N``, and environment fields with an ``env.`` prefix
+(``env.tmax_xy_n``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from agents.config import PRESET_ENVIRONMENTS, PRESETS, AgentConfigError, DQNConfig, get_preset
+from lander.config import ConfigError, EnvConfig, make_config
+
+
+class SpecError(ValueError):
+    """A study spec that cannot be used; the message names the file and the field."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ParamSpec(_Model):
+    """One dimension of a TPE search space."""
+
+    type: Literal["int", "float", "categorical"]
+    low: float | None = None
+    high: float | None = None
+    log: bool = False
+    step: float | None = None
+    choices: list[Any] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> ParamSpec:
+        if self.type == "categorical":
+            if not self.choices:
+                raise ValueError("categorical parameters need a non-empty 'choices' list")
+            return self
+        if self.low is None or self.high is None:
+            raise ValueError(f"{self.type} parameters need 'low' and 'high'")
+        if not (math.isfinite(self.low) and math.isfinite(self.high)):
+            raise ValueError("'low' and 'high' must be finite")
+        if self.low > self.high:
+            raise ValueError(f"low = {self.low} is greater than high = {self.high}")
+        if self.log and self.low <= 0:
+            raise ValueError(f"log-scaled parameters need low > 0, got low = {self.low}")
+        return self
+
+
+class AgentSpec(_Model):
+    preset: str = "reward-optimised"
+    overrides: dict[str, Any] = Field(default_factory=dict)
+
+
+class EnvSpec(_Model):
+    scenario: str | None = None
+    """Default: the scenario the preset was used in."""
+    overrides: dict[str, Any] = Field(default_factory=dict)
+
+
+class SamplerSpec(_Model):
+    seed: int = 0
+    multivariate: bool = True
+    constant_liar: bool = True
+    n_startup_trials: int = Field(10, ge=0)
+
+
+class BootstrapSpec(_Model):
+    method: Literal["percentile", "basic", "BCa"] = "BCa"
+    n_resamples: int = Field(9999, ge=100)
+    confidence: float = Field(0.95, gt=0.0, lt=1.0)
+
+
+class ParallelSpec(_Model):
+    trials_in_flight: int = Field(2, ge=1)
+    seeds_per_task: int = Field(8, ge=1)
+    threads_per_task: int = Field(1, ge=1)
+
+
+class StudySpec(_Model):
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")
+    kind: Literal["tpe", "grid"]
+    agent: AgentSpec = Field(default_factory=AgentSpec)
+    env: EnvSpec = Field(default_factory=EnvSpec)
+    seeds: list[int] | int = 8
+    """A list of seeds, or a count n meaning seeds 0 .. n-1."""
+    episodes: int = Field(ge=2)
+    test_episodes: int = Field(0, ge=0)
+    loss: Literal["area", "reward", "reward_last_n"] = "reward"
+    loss_last_n: int = Field(500, ge=1)
+    """Episodes averaged by ``reward_last_n`` (``reward`` is the thesis's 500)."""
+    n_trials: int | None = Field(None, ge=1)
+    """TPE: trials to run; grid: defaults to the size of the grid."""
+    search_space: dict[str, ParamSpec] = Field(default_factory=dict)
+    grid: dict[str, list[Any]] = Field(default_factory=dict)
+    demos: str | None = None
+    """Demonstration file for presets with k_demo > 0."""
+    sampler: SamplerSpec = Field(default_factory=SamplerSpec)
+    bootstrap: BootstrapSpec = Field(default_factory=BootstrapSpec)
+    parallel: ParallelSpec = Field(default_factory=ParallelSpec)
+    storage: str | None = None
+    tracking_uri: str | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> StudySpec:
+        if self.kind == "tpe" and not self.search_space:
+            raise ValueError("a 'tpe' study needs a [search_space]")
+        if self.kind == "tpe" and self.n_trials is None:
+            raise ValueError("a 'tpe' study needs n_trials")
+        if self.kind == "grid" and not self.grid:
+            raise ValueError("a 'grid' study needs a [grid]")
+        if self.kind == "grid" and any(len(v) == 0 for v in self.grid.values()):
+            raise ValueError("every [grid] entry needs at least one value")
+        if isinstance(self.seeds, int) and self.seeds < 1:
+            raise ValueError("seeds must be a count >= 1 or a list")
+        if isinstance(self.seeds, list) and (
+            not self.seeds or len(set(self.seeds)) != len(self.seeds)
+        ):
+            raise ValueError("seeds must be a non-empty list of distinct integers")
+        return self
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
+
+    @property
+    def total_trials(self) -> int:
+        if self.n_trials is not None:
+            return self.n_trials
+        return math.prod(len(v) for v in self.grid.values())
+
+    @property
+    def scenario(self) -> str:
+        return self.env.scenario or PRESET_ENVIRONMENTS.get(self.agent.preset, ("nominal", {}))[0]
+
+    def configs(self, params: dict[str, Any]) -> tuple[DQNConfig, EnvConfig]:
+        """The agent and environment configuration of a trial with these parameters."""
+        agent_over = dict(self.agent.overrides)
+        env_over = dict(PRESET_ENVIRONMENTS.get(self.agent.preset, ("nominal", {}))[1])
+        env_over.update(self.env.overrides)
+        hidden = list(get_preset(self.agent.preset, **agent_over).hidden)
+        for name, value in params.items():
+            if name.startswith("env."):
+                env_over[name[4:]] = value
+            elif name.startswith("hidden_"):
+                index = int(name.split("_", 1)[1]) - 1
+                while len(hidden) <= index:
+                    hidden.append(hidden[-1])
+                hidden[index] = int(value)
+            else:
+                agent_over[name] = value
+        agent_over["hidden"] = tuple(hidden)
+        return get_preset(self.agent.preset, **agent_over), make_config(self.scenario, **env_over)
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What must not change between runs of one stored study."""
+        return {
+            "kind": self.kind,
+            "seeds": self.seed_list,
+            "episodes": self.episodes,
+            "loss": self.loss,
+            "agent": self.agent.model_dump(),
+            "env": self.env.model_dump(),
+        }
+
+
+def _format_errors(path: str, exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
+        parts.append(f"{path}: {loc}: {err['msg']}")
+    return "\n".join(parts)
+
+
+def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
+    """Validate a spec dict and check it against the presets and config fields."""
+    try:
+        spec = StudySpec.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(_format_errors(source, exc)) from None
+    if spec.agent.preset not in PRESETS:
+        raise SpecError(
+            f"{source}: agent.preset: {spec.agent.preset!r} is unknown; "
+            f"allowed: {sorted(PRESETS)}"
+        )
+    names = list(spec.search_space) if spec.kind == "tpe" else list(spec.grid)
+    try:
+        spec.configs({})
+        for name in names:
+            _check_name(name)
+        if spec.kind == "grid":
+            spec.configs({k: v[0] for k, v in spec.grid.items()})
+        else:
+            spec.configs({k: _example(p) for k, p in spec.search_space.items()})
+    except (ConfigError, AgentConfigError, ValueError) as exc:
+        where = "search_space" if spec.kind == "tpe" else "grid"
+        raise SpecError(f"{source}: {where} / overrides: {exc}") from None
+    return spec
+
+
+def _check_name(name: str) -> None:
+    if name.startswith("env."):
+        if name[4:] not in EnvConfig.__dataclass_fields__:
+            raise ValueError(
+                f"{name!r}: unknown environment field; allowed: "
+                f"{sorted(EnvConfig.__dataclass_fields__)}"
+            )
+    elif name.startswith("hidden_"):
+        suffix = name.split("_", 1)[1]
+        if not suffix.isdigit() or int(suffix) < 1:
+            raise ValueError(f"{name!r}: hidden layers are named hidden_1, hidden_2, ...")
+    elif name not in DQNConfig.__dataclass_fields__:
+        raise ValueError(
+            f"{name!r}: unknown parameter; allowed: hidden_<n>, env.<field>, "
+            f"{sorted(DQNConfig.__dataclass_fields__)}"
+        )
+
+
+def _example(p: ParamSpec) -> Any:
+    if p.type == "categorical":
+        assert p.choices is not None
+        return p.choices[0]
+    assert p.low is not None
+    return int(p.low) if p.type == "int" else float(p.low)
+
+
+def load_spec(path: str | Path) -> StudySpec:
+    """Read and validate a TOML study spec; errors name the file and the field."""
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"{path}: no such spec file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    return parse_spec(data, str(path))
+
+
+__all__ = ["ParamSpec", "SpecError", "StudySpec", "load_spec", "parse_spec"]

@@ -1,0 +1,149 @@
+"""The unit of work of a study: train a batch of seeds of one trial and record them.
+
+:func:`train_seed_batch` is a plain function (Ray wraps it as a task). It trains the seeds
+with the batched trainer, evaluates them if asked, writes one MLflow child run per seed
+(tagged with the trial's parent run) with its metric histories and artifacts, and returns
+each seed's loss. It never touches the Optuna storage: only the driver does.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from mlflow.entities import Metric, Param, RunTag
+from mlflow.tracking import MlflowClient
+
+from agents.config import DQNConfig
+from agents.dqn import DQNTrainer
+from agents.evaluate import evaluate, greedy_policy
+from agents.qnet import select
+from lander.config import EnvConfig
+from lander.demo_file import load_demonstrations
+from studies.losses import seed_loss
+
+#: MLflow accepts at most 1000 metrics per log_batch call.
+MLFLOW_BATCH = 1000
+TEST_METRICS = ("xy_position_m", "xy_velocity_mps", "z_velocity_mps", "fuel_kg")
+
+
+@dataclass
+class SeedTask:
+    """Everything a worker needs; plain data so that it travels to any Ray node."""
+
+    study: str
+    trial: int
+    seeds: list[int]
+    agent: dict[str, Any]
+    env: dict[str, Any]
+    episodes: int
+    loss: str
+    loss_last_n: int
+    test_episodes: int
+    threads: int
+    tracking_uri: str
+    experiment_id: str
+    parent_run_id: str
+    demos: str | None = None
+
+
+@dataclass
+class SeedTaskResult:
+    seed_losses: dict[int, float] = field(default_factory=dict)
+    diverged: dict[int, int] = field(default_factory=dict)
+    env_steps: int = 0
+    seconds: float = 0.0
+
+
+def train_seed_batch(task: SeedTask) -> SeedTaskResult:
+    """Train ``task.seeds`` together, log each seed as an MLflow child run, return losses."""
+    t0 = time.perf_counter()
+    torch.set_num_threads(task.threads)
+    agent = DQNConfig(**task.agent)
+    env = EnvConfig.from_dict(task.env)
+    demos = load_demonstrations(task.demos) if task.demos else None
+    trainer = DQNTrainer(agent, env, task.seeds, task.episodes, demos)
+    trainer.run()
+    result = trainer.result()
+    client = MlflowClient(task.tracking_uri)
+    out = SeedTaskResult(env_steps=int(result.episodes["steps"].sum()))
+    for i, seed in enumerate(task.seeds):
+        curve = result.episodes[result.episodes.seed == seed]
+        run = client.create_run(
+            task.experiment_id,
+            run_name=f"trial-{task.trial}-seed-{seed}",
+            tags={
+                "mlflow.parentRunId": task.parent_run_id,
+                "lander.study": task.study,
+                "lander.trial": str(task.trial),
+                "lander.seed": str(seed),
+                "lander.kind": "seed",
+            },
+        )
+        run_id = run.info.run_id
+        metrics = _curve_metrics(curve)
+        if seed in result.diverged:
+            out.diverged[seed] = result.diverged[seed]
+            metrics.append(Metric("diverged_at_episode", result.diverged[seed], _now(), 0))
+        else:
+            loss = seed_loss(curve["return"].to_numpy(), task.loss, task.loss_last_n)
+            out.seed_losses[seed] = loss
+            metrics.append(Metric("loss", loss, _now(), 0))
+            if task.test_episodes > 0:
+                table, _ = evaluate(
+                    greedy_policy(result.params, i), task.test_episodes, config=env, seed=seed
+                )
+                metrics.extend(_table_metrics(table))
+        params = [Param("seed", str(seed)), Param("episodes", str(task.episodes))]
+        for start in range(0, len(metrics), MLFLOW_BATCH):
+            client.log_batch(run_id, metrics=metrics[start : start + MLFLOW_BATCH],
+                             params=params if start == 0 else [])
+        _log_artifacts(client, run_id, curve, select(result.params, [i]))
+        status = "FAILED" if seed in result.diverged else "FINISHED"
+        if seed in result.diverged:
+            client.set_tag(run_id, "lander.diverged", "true")
+        client.set_terminated(run_id, status)
+    out.seconds = time.perf_counter() - t0
+    return out
+
+
+def _now() -> int:
+    return int(time.time() * 1000)
+
+
+def _curve_metrics(curve: Any) -> list[Metric]:
+    ts = _now()
+    metrics = []
+    for key, column in (("return", "return"), ("steps", "steps"), ("epsilon", "epsilon")):
+        for episode, value in zip(curve["episode"], curve[column], strict=True):
+            metrics.append(Metric(f"episode_{key}", float(value), ts, int(episode)))
+    return metrics
+
+
+def _table_metrics(table: Any) -> list[Metric]:
+    ts = _now()
+    out = []
+    for (label, row), key in zip(table.iterrows(), TEST_METRICS, strict=True):
+        del label
+        for stat in ("mean", "min", "max", "std"):
+            out.append(Metric(f"test_{stat}_{key}", float(row[stat]), ts, 0))
+    out.append(Metric("test_success_rate", table.attrs["success_rate"], ts, 0))
+    out.append(Metric("test_glideslope_rate", table.attrs["glideslope_rate"], ts, 0))
+    return out
+
+
+def _log_artifacts(client: MlflowClient, run_id: str, curve: Any, params: list[Any]) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        episodes = Path(tmp) / "episodes.parquet"
+        curve.to_parquet(episodes, index=False)
+        weights = Path(tmp) / "qnetwork.pt"
+        torch.save({f"p{j}": p[0].contiguous() for j, p in enumerate(params)}, weights)
+        client.log_artifact(run_id, str(episodes))
+        client.log_artifact(run_id, str(weights))
+
+
+__all__ = ["SeedTask", "SeedTaskResult", "train_seed_batch"]
