@@ -31,7 +31,8 @@ class DQNConfig:
     gamma: float = 0.95
     """Discount factor."""
     batch_size: int = 100
-    """k: transitions drawn from the agent's replay memory per update."""
+    """k: transitions drawn from the agent's replay memory per update (0 with k_demo > 0:
+    demonstrations only, the k_demo = 104 case of §5.4.3)."""
     k_demo: int = 0
     """Transitions drawn from the demonstration memory per update (Algorithm 2)."""
     replay_capacity: int = 100_000
@@ -79,12 +80,14 @@ def _validate(c: DQNConfig) -> None:
         _fail("hidden", c.hidden, "one or more layer sizes, each an integer > 0")
     if not (isinstance(c.lr, int | float) and math.isfinite(c.lr) and c.lr > 0):
         _fail("lr", c.lr, "a finite number > 0")
-    for name in ("target_sync_steps", "eps_decay_episodes", "batch_size", "replay_capacity"):
+    for name in ("target_sync_steps", "eps_decay_episodes", "replay_capacity"):
         v = getattr(c, name)
         if not (_is_int(v) and v > 0):
             _fail(name, v, "an integer > 0")
     if not (_is_int(c.k_demo) and c.k_demo >= 0):
         _fail("k_demo", c.k_demo, "an integer >= 0")
+    if not (_is_int(c.batch_size) and (c.batch_size > 0 or (c.batch_size == 0 and c.k_demo > 0))):
+        _fail("batch_size", c.batch_size, "an integer > 0 (0 only with k_demo > 0)")
     for name in ("eps_start", "eps_final"):
         v = getattr(c, name)
         if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
@@ -138,7 +141,7 @@ PRESET_ENVIRONMENTS: dict[str, tuple[str, dict[str, Any]]] = {
     "untuned": ("nominal", {"observation": "shaped"}),
     "area-optimised": ("nominal", {"observation": "shaped", "tmax_xy_n": 12_000.0}),
     "reward-optimised": ("nominal", {"observation": "shaped", "tmax_xy_n": 11_000.0}),
-    "raw-area": ("nominal", {"observation": "raw", "tmax_xy_n": 11_000.0}),
+    "raw-area": ("nominal", {"observation": "raw", "tmax_xy_n": 12_000.0}),
     "raw-reward": ("nominal", {"observation": "raw", "tmax_xy_n": 11_000.0}),
     "pretraining": ("disturbed", {"observation": "raw"}),
 }

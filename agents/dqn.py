@@ -211,7 +211,7 @@ class DQNTrainer:
         self.memory.add(self.obs, actions, reward, info["final_obs"], done)
         self.obs = next_obs
         self.global_step += 1
-        if self.memory.size >= c.batch_size:
+        if self.memory.size >= max(c.batch_size, 1):
             self.update()
         if self.global_step % c.target_sync_steps == 0:
             self.target = [p.detach().clone() for p in self.params]

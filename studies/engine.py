@@ -12,6 +12,8 @@ finished trials are kept; trials a killed driver left RUNNING are failed, marked
 from __future__ import annotations
 
 import dataclasses
+import os
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,6 +23,7 @@ from typing import Any
 import optuna
 from mlflow.entities import Metric, Param
 from mlflow.tracking import MlflowClient
+from optuna.storages.journal import JournalFileBackend
 from optuna.trial import FrozenTrial, TrialState
 
 from studies.errors import StudyError
@@ -76,7 +79,7 @@ def open_storage(url: str) -> optuna.storages.BaseStorage:
         if url.startswith("journal:"):
             path = Path(url[len("journal:") :]).expanduser()
             path.parent.mkdir(parents=True, exist_ok=True)
-            backend = optuna.storages.journal.JournalFileBackend(str(path))
+            backend = JournalFileBackend(str(path))
             return optuna.storages.JournalStorage(backend)
         if url.startswith("sqlite:///"):
             Path(url[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
@@ -103,16 +106,38 @@ def open_tracking(uri: str) -> MlflowClient:
 
 
 def ensure_ray(address: str | None) -> None:
-    """Start a local Ray, or join ``address`` (or RAY_ADDRESS); reuse one already running."""
+    """Start a local Ray, or join ``address`` (or RAY_ADDRESS); reuse one already running.
+
+    A ``host:port`` address is probed with a plain TCP connect first, so that an
+    unreachable cluster is a one-line error in seconds rather than a minute of retries.
+    """
     import ray
 
     if ray.is_initialized():
         return
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if address in (None, "local"):
+        kwargs: dict[str, Any] = {"address": "local", "_node_ip_address": "127.0.0.1"}
+    else:
+        _probe(address)
+        kwargs = {"address": address}
     try:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
     except Exception as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise StudyError(f"cannot reach Ray at {address!r}: {first}") from None
+
+
+def _probe(address: str) -> None:
+    target = address.split("://", 1)[-1]
+    host, _, port = target.rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto" and other forms: let Ray resolve them
+    try:
+        with socket.create_connection((host, int(port)), timeout=3.0):
+            pass
+    except OSError as exc:
+        raise StudyError(f"cannot reach Ray at {address!r}: {exc.strerror or exc}") from None
 
 
 # ------------------------------------------------------------------------ samplers
@@ -123,7 +148,9 @@ def make_sampler(spec: StudySpec) -> optuna.samplers.BaseSampler:
         return optuna.samplers.GridSampler(dict(spec.grid), seed=spec.sampler.seed)
     s = spec.sampler
     return optuna.samplers.TPESampler(
-        seed=s.seed, multivariate=s.multivariate, constant_liar=s.constant_liar,
+        seed=s.seed,
+        multivariate=s.multivariate,
+        constant_liar=s.constant_liar,
         n_startup_trials=s.n_startup_trials,
     )
 
@@ -151,9 +178,23 @@ def suggest(trial: optuna.Trial, spec: StudySpec) -> dict[str, Any]:
 # -------------------------------------------------------------------------- driver
 
 
+def _tell(study: optuna.Study, trial: optuna.Trial | int, **kwargs: Any) -> FrozenTrial:
+    """``study.tell`` outside ``optimize``: GridSampler's ``study.stop()`` on an exhausted
+    grid raises there, after the result has been stored (Optuna's ``_tell`` stores it in a
+    ``finally``), so that one error is expected and ignored."""
+    number = trial if isinstance(trial, int) else trial.number
+    try:
+        return study.tell(trial, **kwargs)
+    except RuntimeError as exc:
+        if "Study.stop" not in str(exc):
+            raise
+    return study.get_trials(deepcopy=False)[number]
+
+
 def _finished(trials: list[FrozenTrial]) -> list[FrozenTrial]:
     return [
-        t for t in trials
+        t
+        for t in trials
         if t.state == TrialState.COMPLETE
         or (t.state == TrialState.FAIL and not t.user_attrs.get("interrupted"))
     ]
@@ -175,14 +216,15 @@ class StudyDriver:
         self.spec = spec
         self.root = options.root
         self.storage_url = options.storage or spec.storage or default_storage(options.root)
-        self.tracking_uri = options.tracking_uri or spec.tracking_uri or default_tracking_uri(
-            options.root
+        self.tracking_uri = (
+            options.tracking_uri or spec.tracking_uri or default_tracking_uri(options.root)
         )
         self.n_trials = options.n_trials or spec.total_trials
         self.ray_address = options.ray_address
         # Everything that can fail is opened before any work starts.
         self.storage = open_storage(self.storage_url)
         self.client = open_tracking(self.tracking_uri)
+        ensure_ray(self.ray_address)
         self.study = self._load_study()
         self.experiment_id = self._experiment()
 
@@ -202,7 +244,9 @@ class StudyDriver:
                 )
             return study
         study = optuna.create_study(
-            study_name=self.spec.name, storage=self.storage, sampler=make_sampler(self.spec),
+            study_name=self.spec.name,
+            storage=self.storage,
+            sampler=make_sampler(self.spec),
             direction="minimize",
         )
         study.set_user_attr("lander_fingerprint", fingerprint)
@@ -215,10 +259,13 @@ class StudyDriver:
             return str(found.experiment_id)
         artifacts = (self.root / "mlartifacts" / self.spec.name).resolve()
         artifacts.mkdir(parents=True, exist_ok=True)
-        return str(self.client.create_experiment(
-            self.spec.name, artifact_location=artifacts.as_uri(),
-            tags={"lander.kind": self.spec.kind},
-        ))
+        return str(
+            self.client.create_experiment(
+                self.spec.name,
+                artifact_location=artifacts.as_uri(),
+                tags={"lander.kind": self.spec.kind},
+            )
+        )
 
     # --------------------------------------------------------------- resume
 
@@ -229,7 +276,7 @@ class StudyDriver:
             run_id = t.user_attrs.get("mlflow_run_id")
             if t.state == TrialState.RUNNING:
                 self.study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
-                self.study.tell(t.number, state=TrialState.FAIL)
+                _tell(self.study, t.number, state=TrialState.FAIL)
                 self.study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
                 if run_id:
                     self._close_interrupted(run_id)
@@ -263,15 +310,23 @@ class StudyDriver:
         run = self.client.create_run(
             self.experiment_id,
             run_name=f"trial-{trial.number}",
-            tags={"lander.study": self.spec.name, "lander.trial": str(trial.number),
-                  "lander.kind": "trial", "lander.optuna_storage": self.storage_url},
+            tags={
+                "lander.study": self.spec.name,
+                "lander.trial": str(trial.number),
+                "lander.kind": "trial",
+                "lander.optuna_storage": self.storage_url,
+            },
         )
         run_id = run.info.run_id
         trial.set_user_attr("mlflow_run_id", run_id)
-        logged = {**{f"param.{k}": v for k, v in params.items()},
-                  **{f"agent.{k}": v for k, v in agent.to_dict().items()},
-                  "env.scenario": self.spec.scenario, "episodes": self.spec.episodes,
-                  "seeds": self.spec.seed_list, "loss": self.spec.loss}
+        logged = {
+            **{f"param.{k}": v for k, v in params.items()},
+            **{f"agent.{k}": v for k, v in agent.to_dict().items()},
+            "env.scenario": self.spec.scenario,
+            "episodes": self.spec.episodes,
+            "seeds": self.spec.seed_list,
+            "loss": self.spec.loss,
+        }
         self.client.log_batch(run_id, params=[Param(k, str(v)[:500]) for k, v in logged.items()])
         par = self.spec.parallel
         remote = ray.remote(num_cpus=par.threads_per_task, max_retries=0)(train_seed_batch)
@@ -279,12 +334,20 @@ class StudyDriver:
         refs = []
         for start in range(0, len(seeds), par.seeds_per_task):
             task = SeedTask(
-                study=self.spec.name, trial=trial.number, seeds=seeds[start : start + par.seeds_per_task],
-                agent=agent.to_dict(), env=env.to_dict(), episodes=self.spec.episodes,
-                loss=self.spec.loss, loss_last_n=self.spec.loss_last_n,
-                test_episodes=self.spec.test_episodes, threads=par.threads_per_task,
-                tracking_uri=self.tracking_uri, experiment_id=self.experiment_id,
-                parent_run_id=run_id, demos=self.spec.demos,
+                study=self.spec.name,
+                trial=trial.number,
+                seeds=seeds[start : start + par.seeds_per_task],
+                agent=agent.to_dict(),
+                env=env.to_dict(),
+                episodes=self.spec.episodes,
+                loss=self.spec.loss,
+                loss_last_n=self.spec.loss_last_n,
+                test_episodes=self.spec.test_episodes,
+                threads=par.threads_per_task,
+                tracking_uri=self.tracking_uri,
+                experiment_id=self.experiment_id,
+                parent_run_id=run_id,
+                demos=self.spec.demos,
             )
             refs.append(remote.remote(task))
         return _InFlight(trial, run_id, refs)
@@ -299,21 +362,25 @@ class StudyDriver:
         trial.set_user_attr("seed_losses", {str(k): v for k, v in sorted(seed_losses.items())})
         reason = job.error
         if reason is None and diverged:
-            reason = "diverged: " + ", ".join(f"seed {s} at episode {e}" for s, e in diverged.items())
+            reason = "diverged: " + ", ".join(
+                f"seed {s} at episode {e}" for s, e in diverged.items()
+            )
         if reason is not None:
             trial.set_user_attr("fail_reason", reason)
-            frozen = self.study.tell(trial, state=TrialState.FAIL)
+            frozen = _tell(self.study, trial, state=TrialState.FAIL)
             self._close_parent(job.run_id, frozen)
             return None
         b = spec.bootstrap
         loss = trial_loss(
             [seed_losses[s] for s in spec.seed_list],
             bootstrap_random_state(spec.sampler.seed, trial.number),
-            method=b.method, n_resamples=b.n_resamples, confidence=b.confidence,
+            method=b.method,
+            n_resamples=b.n_resamples,
+            confidence=b.confidence,
         )
         for key, value in dataclasses.asdict(loss).items():
             trial.set_user_attr(f"loss_{key}", value)
-        frozen = self.study.tell(trial, loss.value)
+        frozen = _tell(self.study, trial, values=loss.value)
         self._close_parent(job.run_id, frozen)
         return loss.value
 
@@ -332,7 +399,9 @@ class StudyDriver:
         self.client.set_tag(run_id, "lander.state", t.state.name)
         if "fail_reason" in t.user_attrs:
             self.client.set_tag(run_id, "lander.fail_reason", t.user_attrs["fail_reason"][:5000])
-        self.client.set_terminated(run_id, "FINISHED" if t.state == TrialState.COMPLETE else "FAILED")
+        self.client.set_terminated(
+            run_id, "FINISHED" if t.state == TrialState.COMPLETE else "FAILED"
+        )
 
     # ------------------------------------------------------------------ loop
 
@@ -340,19 +409,27 @@ class StudyDriver:
         import ray
 
         self.recover()
-        ensure_ray(self.ray_address)
         inflight: dict[Any, _InFlight] = {}  # ref -> job
         jobs: list[_InFlight] = []
         seeds_done, t0 = 0, time.perf_counter()
         while True:
             done = len(_finished(self.study.get_trials(deepcopy=False)))
-            while len(jobs) < self.spec.parallel.trials_in_flight and done + len(jobs) < self.n_trials:
+            while (
+                len(jobs) < self.spec.parallel.trials_in_flight and done + len(jobs) < self.n_trials
+            ):
                 job = self._launch()
                 jobs.append(job)
                 inflight.update({ref: job for ref in job.refs})
             if progress is not None:
-                progress(Progress(done, self.n_trials, len(jobs), self._best(),
-                                  seeds_done / max(time.perf_counter() - t0, 1e-9)))
+                progress(
+                    Progress(
+                        done,
+                        self.n_trials,
+                        len(jobs),
+                        self._best(),
+                        seeds_done / max(time.perf_counter() - t0, 1e-9),
+                    )
+                )
             if not jobs:
                 break
             ready, _ = ray.wait(list(inflight), num_returns=1)
@@ -363,7 +440,9 @@ class StudyDriver:
                     job.results.append(result)
                     seeds_done += len(result.seed_losses) + len(result.diverged)
                 except Exception as exc:  # a task that crashed fails its trial, not the study
-                    job.error = f"task failed: {type(exc).__name__}: {str(exc).splitlines()[-1][:300]}"
+                    job.error = (
+                        f"task failed: {type(exc).__name__}: {str(exc).splitlines()[-1][:300]}"
+                    )
                     job.results.append(SeedTaskResult())
                 if len(job.results) == len(job.refs):
                     self._complete(job)
@@ -371,8 +450,12 @@ class StudyDriver:
         finished = _finished(self.study.get_trials(deepcopy=False))
         best = self._best_trial()
         return SweepSummary(
-            self.spec.name, self.storage_url, self.tracking_uri, self.experiment_id,
-            len(finished), None if best is None else best.value,
+            self.spec.name,
+            self.storage_url,
+            self.tracking_uri,
+            self.experiment_id,
+            len(finished),
+            None if best is None else best.value,
             {} if best is None else dict(best.params),
         )
 

@@ -27,8 +27,6 @@ def reward_loss(returns: ArrayLike, last_n: int = 500) -> float:
     return float(-np.mean(r[-last_n:]))
 
 
-
-
 def seed_loss(returns: ArrayLike, kind: str, last_n: int = 500) -> float:
     """The loss of one seed's learning curve: ``area``, ``reward`` or ``reward_last_n``."""
     if kind == "area":
@@ -76,14 +74,22 @@ def trial_loss(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # BCa warns on tiny samples; the bounds stay finite
         res = stats.bootstrap(
-            (x,), np.mean, n_resamples=n_resamples, confidence_level=confidence,
-            method=method, random_state=random_state,
+            (x,),
+            np.mean,
+            n_resamples=n_resamples,
+            confidence_level=confidence,
+            method=method,
+            random_state=random_state,
         )
     low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
     if not (np.isfinite(low) and np.isfinite(high)):
         res = stats.bootstrap(
-            (x,), np.mean, n_resamples=n_resamples, confidence_level=confidence,
-            method="percentile", random_state=random_state,
+            (x,),
+            np.mean,
+            n_resamples=n_resamples,
+            confidence_level=confidence,
+            method="percentile",
+            random_state=random_state,
         )
         low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
     return TrialLoss(high, mean, low, high)

@@ -13,6 +13,7 @@ def write_parallel_coordinates(study: optuna.Study, stem: Path) -> tuple[Path, P
     import matplotlib
 
     matplotlib.use("Agg")
+    from matplotlib.figure import Figure
     from optuna.visualization import matplotlib as omp
     from optuna.visualization import plot_parallel_coordinate
 
@@ -22,9 +23,11 @@ def write_parallel_coordinates(study: optuna.Study, stem: Path) -> tuple[Path, P
         warnings.simplefilter("ignore")  # optuna marks its matplotlib backend experimental
         ax = omp.plot_parallel_coordinate(study)
     ax.set_title(f"Parallel coordinates of study {study.study_name!r} (colour: loss)")
-    ax.figure.set_size_inches(11, 5)
-    ax.figure.tight_layout()
-    ax.figure.savefig(png, dpi=110)
+    figure = ax.get_figure()
+    assert isinstance(figure, Figure)
+    figure.set_size_inches(11, 5)
+    figure.tight_layout()
+    figure.savefig(png, dpi=110)
     fig = plot_parallel_coordinate(study)
     fig.write_html(html, include_plotlyjs=True, full_html=True)
     return png, html

@@ -88,8 +88,8 @@ class ParallelSpec(_Model):
 class StudySpec(_Model):
     name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")
     kind: Literal["tpe", "grid"]
-    agent: AgentSpec = Field(default_factory=AgentSpec)
-    env: EnvSpec = Field(default_factory=EnvSpec)
+    agent: AgentSpec = AgentSpec()
+    env: EnvSpec = EnvSpec()
     seeds: list[int] | int = 8
     """A list of seeds, or a count n meaning seeds 0 .. n-1."""
     episodes: int = Field(ge=2)
@@ -103,9 +103,11 @@ class StudySpec(_Model):
     grid: dict[str, list[Any]] = Field(default_factory=dict)
     demos: str | None = None
     """Demonstration file for presets with k_demo > 0."""
-    sampler: SamplerSpec = Field(default_factory=SamplerSpec)
-    bootstrap: BootstrapSpec = Field(default_factory=BootstrapSpec)
-    parallel: ParallelSpec = Field(default_factory=ParallelSpec)
+    batch_total: int | None = Field(None, ge=1)
+    """If set, batch_size = batch_total - k_demo (the k + k_demo = 104 of §5.4.3)."""
+    sampler: SamplerSpec = SamplerSpec()
+    bootstrap: BootstrapSpec = BootstrapSpec()
+    parallel: ParallelSpec = ParallelSpec()
     storage: str | None = None
     tracking_uri: str | None = None
 
@@ -158,6 +160,9 @@ class StudySpec(_Model):
             else:
                 agent_over[name] = value
         agent_over["hidden"] = tuple(hidden)
+        if self.batch_total is not None:
+            k_demo = agent_over.get("k_demo", get_preset(self.agent.preset).k_demo)
+            agent_over["batch_size"] = self.batch_total - int(k_demo)
         return get_preset(self.agent.preset, **agent_over), make_config(self.scenario, **env_over)
 
     def fingerprint(self) -> dict[str, Any]:
@@ -188,8 +193,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         raise SpecError(_format_errors(source, exc)) from None
     if spec.agent.preset not in PRESETS:
         raise SpecError(
-            f"{source}: agent.preset: {spec.agent.preset!r} is unknown; "
-            f"allowed: {sorted(PRESETS)}"
+            f"{source}: agent.preset: {spec.agent.preset!r} is unknown; allowed: {sorted(PRESETS)}"
         )
     names = list(spec.search_space) if spec.kind == "tpe" else list(spec.grid)
     try:

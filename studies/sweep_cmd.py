@@ -36,8 +36,12 @@ def add_parsers(sub: Any) -> None:
     e.add_argument("--storage", default=None, help="Optuna storage URL (default runs/optuna.db)")
     e.add_argument("--format", choices=["csv", "md"], default="md")
     e.add_argument("--out", type=Path, default=None, help="file (default: stdout)")
-    e.add_argument("--plot", type=Path, default=None,
-                   help="also write the parallel-coordinate plot as PLOT.png and PLOT.html")
+    e.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        help="also write the parallel-coordinate plot as PLOT.png and PLOT.html",
+    )
     e.add_argument("--root", type=Path, default=Path("runs"))
     e.set_defaults(func=cmd_export)
 
@@ -52,10 +56,17 @@ def _sweep_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n-trials", type=int, default=None, help="override the spec's trial count")
     p.add_argument("--storage", default=None, help="Optuna storage URL or journal:PATH")
     p.add_argument("--tracking-uri", default=None, help="MLflow tracking URI")
-    p.add_argument("--ray-address", default=os.environ.get("RAY_ADDRESS"),
-                   help="join a Ray cluster (default: RAY_ADDRESS, else a local Ray)")
-    p.add_argument("--root", type=Path, default=Path("runs"),
-                   help="folder of the default storages (default: runs/)")
+    p.add_argument(
+        "--ray-address",
+        default=os.environ.get("RAY_ADDRESS"),
+        help="join a Ray cluster (default: RAY_ADDRESS, else a local Ray)",
+    )
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=Path("runs"),
+        help="folder of the default storages (default: runs/)",
+    )
 
 
 def _bar(total: int) -> Any:
@@ -72,8 +83,9 @@ def _bar(total: int) -> Any:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
-    options = SweepOptions(args.n_trials, args.storage, args.tracking_uri, args.ray_address,
-                           args.root)
+    options = SweepOptions(
+        args.n_trials, args.storage, args.tracking_uri, args.ray_address, args.root
+    )
     bar, update = _bar(options.n_trials or spec.total_trials)
     try:
         summary = run_sweep(spec, options, update)
@@ -100,8 +112,9 @@ def trials_frame(study_name: str, storage: str) -> Any:
     from studies.engine import open_storage
 
     study = optuna.load_study(study_name=study_name, storage=open_storage(storage))
-    frame = study.trials_dataframe(attrs=("number", "value", "state", "params", "user_attrs",
-                                          "duration"))
+    frame = study.trials_dataframe(
+        attrs=("number", "value", "state", "params", "user_attrs", "duration")
+    )
     drop = [c for c in frame.columns if c in ("user_attrs_mlflow_run_id",)]
     return study, frame.drop(columns=drop)
 
@@ -130,6 +143,16 @@ def cmd_ui(args: argparse.Namespace) -> int:
     uri = args.tracking_uri or default_tracking_uri(args.root)
     url = f"http://127.0.0.1:{args.port}"
     print(f"MLflow UI on {url} (store {uri}); Ctrl-C stops it")
-    cmd = [sys.executable, "-m", "mlflow", "ui", "--backend-store-uri", uri,
-           "--host", "127.0.0.1", "--port", str(args.port)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "mlflow",
+        "ui",
+        "--backend-store-uri",
+        uri,
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(args.port),
+    ]
     return subprocess.call(cmd)

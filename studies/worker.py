@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from mlflow.entities import Metric, Param, RunTag
+from mlflow.entities import Metric, Param
 from mlflow.tracking import MlflowClient
 
 from agents.config import DQNConfig
@@ -100,8 +100,11 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
                 metrics.extend(_table_metrics(table))
         params = [Param("seed", str(seed)), Param("episodes", str(task.episodes))]
         for start in range(0, len(metrics), MLFLOW_BATCH):
-            client.log_batch(run_id, metrics=metrics[start : start + MLFLOW_BATCH],
-                             params=params if start == 0 else [])
+            client.log_batch(
+                run_id,
+                metrics=metrics[start : start + MLFLOW_BATCH],
+                params=params if start == 0 else [],
+            )
         _log_artifacts(client, run_id, curve, select(result.params, [i]))
         status = "FAILED" if seed in result.diverged else "FINISHED"
         if seed in result.diverged:

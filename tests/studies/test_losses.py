@@ -19,3 +19,30 @@ def test_loss_errors():
         area_loss([1.0])
     with pytest.raises(ValueError, match="last_n"):
         reward_loss([], 5)
+
+
+def test_bootstrap_is_deterministic_and_pessimistic():
+    from studies.losses import bootstrap_random_state, trial_loss
+
+    x = [-50.0, -40.0, -45.0, -60.0, -30.0, -55.0, -41.0, -48.0]
+    a = trial_loss(x, bootstrap_random_state(7, 3), n_resamples=2000)
+    b = trial_loss(x, bootstrap_random_state(7, 3), n_resamples=2000)
+    assert a == b
+    assert a.ci_low < a.mean < a.value == a.ci_high
+    c = trial_loss(x, bootstrap_random_state(7, 4), n_resamples=2000)
+    assert c != a  # another trial number, another random state
+    wide = trial_loss(
+        [-100.0, 10.0, -45.0, 20.0, -90.0, 0.0, -41.0, 5.0],
+        bootstrap_random_state(7, 3),
+        n_resamples=2000,
+    )
+    assert wide.value > a.value  # more spread, higher (worse) loss
+
+
+def test_bootstrap_rejects_nan_and_handles_no_spread():
+    from studies.losses import bootstrap_random_state, trial_loss
+
+    with pytest.raises(ValueError, match="finite"):
+        trial_loss([1.0, float("nan")], bootstrap_random_state(0, 0))
+    same = trial_loss([2.0, 2.0, 2.0], bootstrap_random_state(0, 0))
+    assert same.value == same.mean == 2.0

@@ -1,0 +1,81 @@
+"""Spec validation: every error names the file and the field."""
+
+import textwrap
+
+import pytest
+
+from studies.spec import SpecError, load_spec, parse_spec
+from studies.sweep_cmd import bundled_spec
+
+BASE = {
+    "name": "t",
+    "kind": "tpe",
+    "episodes": 5,
+    "n_trials": 2,
+    "search_space": {"lr": {"type": "float", "low": 1e-5, "high": 1e-3, "log": True}},
+}
+
+
+def test_every_bundled_spec_is_valid():
+    from pathlib import Path
+
+    specs = sorted(Path(bundled_spec("quickstart.toml")).parent.glob("*.toml"))
+    assert len(specs) >= 7
+    for path in specs:
+        spec = load_spec(path)
+        assert spec.total_trials >= 1
+
+
+def test_configs_from_parameters():
+    spec = parse_spec({**BASE, "agent": {"preset": "reward-optimised"}})
+    agent, env = spec.configs({"lr": 1e-4, "hidden_2": 99, "env.tmax_xy_n": 7000.0})
+    assert agent.lr == 1e-4 and agent.hidden == (150, 99, 165)
+    assert env.tmax_xy_n == 7000.0 and env.observation == "shaped"
+    assert spec.seed_list == list(range(8))
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"kind": "random"}, "kind"),
+        ({"episodes": 0}, "episodes"),
+        ({"agent": {"preset": "best"}}, "agent.preset"),
+        (
+            {"search_space": {"lr": {"type": "float", "low": 1.0, "high": 0.1}}},
+            "low = 1.0 is greater",
+        ),
+        ({"search_space": {"lr": {"type": "float", "low": 0.0, "high": 0.1, "log": True}}}, "log"),
+        ({"search_space": {"nope": {"type": "int", "low": 1, "high": 2}}}, "nope"),
+        ({"search_space": {"env.nope": {"type": "int", "low": 1, "high": 2}}}, "env.nope"),
+        ({"search_space": {"batch_size": {"type": "int", "low": 0, "high": 2}}}, "batch_size"),
+        ({"seeds": [1, 1]}, "seeds"),
+        ({"n_trials": None}, "n_trials"),
+        ({"loss": "mse"}, "loss"),
+        ({"colour": "red"}, "colour"),
+    ],
+)
+def test_bad_specs(change, match):
+    with pytest.raises(SpecError, match=match) as info:
+        parse_spec({**BASE, **change}, "my.toml")
+    assert "my.toml" in str(info.value)
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(SpecError, match="no such spec"):
+        load_spec(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    with pytest.raises(SpecError, match="not valid TOML"):
+        load_spec(bad)
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        textwrap.dedent("""
+        name = "g"
+        kind = "grid"
+        episodes = 3
+        [grid]
+        "env.tmax_xy_n" = [5000.0, 6000.0]
+        gamma = [0.9, 0.95]
+    """)
+    )
+    assert load_spec(grid).total_trials == 4
