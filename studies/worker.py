@@ -82,6 +82,7 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
                 "lander.trial": str(task.trial),
                 "lander.seed": str(seed),
                 "lander.kind": "seed",
+                "lander.node": _node_id(),
             },
         )
         run_id = run.info.run_id
@@ -112,6 +113,18 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
         client.set_terminated(run_id, status)
     out.seconds = time.perf_counter() - t0
     return out
+
+
+def _node_id() -> str:
+    """The Ray node this task runs on ('local' outside Ray)."""
+    try:
+        import ray
+
+        if ray.is_initialized():
+            return str(ray.get_runtime_context().get_node_id())
+    except Exception:  # never fail a run for a tag
+        pass
+    return "local"
 
 
 def _now() -> int:
