@@ -42,12 +42,16 @@ def evaluate(
     seed: int = 0,
     config: EnvConfig | None = None,
     num_envs: int = 256,
+    terminal_descent: bool = False,
     **overrides: Any,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Run ``n_episodes`` greedy test episodes (no learning) and tabulate them.
 
     Episode j starts from the environment seeded with :func:`episode_seed` (seed, j), so the
-    episodes, and the table, do not depend on ``num_envs``.
+    episodes, and the table, do not depend on ``num_envs``. With ``terminal_descent`` (the
+    config needs ``handover_altitude_m``), episodes that reach the hand-over altitude are
+    finished by the optimiser (§6.3.3) and their terminal statistics are those of the
+    landing, the fuel including both phases.
 
     Returns:
         (terminal table in thesis Table 4.4 format, per-episode terminal states).
@@ -55,6 +59,8 @@ def evaluate(
     if n_episodes < 1:
         raise ValueError(f"n_episodes = {n_episodes}; allowed: an integer >= 1")
     env_config = config if config is not None else make_config(scenario, **overrides)
+    if terminal_descent and env_config.handover_altitude_m is None:
+        raise ValueError("terminal_descent needs an env with handover_altitude_m (e.g. 10.0)")
     b = min(num_envs, n_episodes)
     env = PoweredDescentVectorEnv(b, config=env_config, autoreset=False)
     episode_of_row = list(range(b))
@@ -65,10 +71,16 @@ def evaluate(
     while running.any():
         actions = np.where(running, policy(obs), 0)
         obs, _, _, _, info = env.step(actions)
-        finished = np.flatnonzero(info["_terminal"] & running)
+        finished = np.flatnonzero(info["_terminal"] & running).tolist()
         for i in finished:
             row = {k: info["terminal"][k][i].item() for k in TERMINAL_KEYS}
             row["episode"] = episode_of_row[i]
+            if terminal_descent and not row["truncated"] and info["position"][i, 2] > 0:
+                row.update(
+                    _finish_by_guidance(
+                        info, i, env_config, episode_seed(seed, row["episode"]), row
+                    )
+                )
             rows.append(row)
         if info["_terminal"].any():
             mask = np.zeros(b, dtype=np.bool_)
@@ -87,6 +99,25 @@ def evaluate(
             obs, _ = env.reset(seed=seeds, options={"reset_mask": mask})
     frame = pd.DataFrame(rows).sort_values("episode").reset_index(drop=True)
     return terminal_table(frame), frame
+
+
+def _finish_by_guidance(
+    info: dict[str, Any], i: int, config: EnvConfig, seed: int, row: dict[str, Any]
+) -> dict[str, Any]:
+    from lander.guidance.terminal import terminal_descent
+
+    landing = terminal_descent(
+        info["position"][i],
+        info["velocity"][i],
+        float(info["mass"][i]),
+        config,
+        rng=np.random.default_rng(seed),
+    )
+    landing["fuel_kg"] = row["fuel_kg"] + landing["fuel_kg"]
+    landing["min_glideslope_deg"] = min(row["min_glideslope_deg"], landing["min_glideslope_deg"])
+    landing["glideslope_ok"] = bool(row["glideslope_ok"] and landing["glideslope_ok"])
+    landing["guidance_status"] = landing.pop("status")
+    return landing
 
 
 __all__ = ["Policy", "episode_seed", "evaluate", "greedy_policy"]

@@ -33,9 +33,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_rollout)
 
-    from studies import sweep_cmd, train_cmd
+    from studies import demos_cmd, sweep_cmd, train_cmd
 
     train_cmd.add_parser(sub)
+    demos_cmd.add_parser(sub)
     sweep_cmd.add_parsers(sub)
     return parser
 

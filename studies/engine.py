@@ -222,6 +222,11 @@ class StudyDriver:
         self.n_trials = options.n_trials or spec.total_trials
         self.ray_address = options.ray_address
         # Everything that can fail is opened before any work starts.
+        if spec.demos is not None and not Path(spec.demos).is_file():
+            raise StudyError(
+                f"spec {spec.name!r}: demos = {spec.demos!r} does not exist "
+                "(make it with `lander demos --out FILE`)"
+            )
         self.storage = open_storage(self.storage_url)
         self.client = open_tracking(self.tracking_uri)
         ensure_ray(self.ray_address)

@@ -272,3 +272,62 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
         if p.info.status != "FINISHED":
             assert p.data.tags.get("lander.interrupted") == "true"
     assert Path(tmp_path / "optuna.db").exists()
+
+
+def test_a_diverged_seed_fails_its_trial_with_the_reason(tmp_path):
+    from studies.worker import SeedTaskResult
+
+    spec = parse_spec({**TINY, "name": "diverging", "n_trials": 2})
+    driver = StudyDriver(spec, SweepOptions(root=tmp_path))
+    job = driver._launch()
+    ray.get(job.refs)  # let the real tasks finish, then report one seed as diverged
+    job.results = [SeedTaskResult(seed_losses={0: -10.0}, diverged={1: 2})]
+    assert driver._complete(job) is None
+    trial = driver.study.get_trials(deepcopy=False)[job.trial.number]
+    assert trial.state == TrialState.FAIL
+    assert trial.user_attrs["fail_reason"] == "diverged: seed 1 at episode 2"
+    run = driver.client.get_run(job.run_id)
+    assert run.info.status == "FAILED"
+    assert run.data.tags["lander.fail_reason"].startswith("diverged")
+    # The study goes on: a failed trial counts as finished, the next one runs.
+    summary = driver.run()
+    assert summary.finished == 2
+
+
+def test_missing_demonstration_file_is_reported_before_work(tmp_path):
+    spec = parse_spec({**TINY, "name": "nodemos", "demos": str(tmp_path / "none.npz")})
+    with pytest.raises(StudyError, match=r"none\.npz"):
+        StudyDriver(spec, SweepOptions(root=tmp_path))
+    assert not (tmp_path / "optuna.db").exists()
+
+
+def test_lander_ui_serves_the_store_on_loopback(tmp_path):
+    import socket
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "studies.cli", "ui", "--tracking-uri", uri, "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        first = proc.stdout.readline()
+        assert f"http://127.0.0.1:{port}" in first
+        for _ in range(90):
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=2) as r:
+                    assert r.status == 200
+                    break
+            except OSError:
+                time.sleep(1)
+        else:
+            pytest.fail("the MLflow UI did not come up")
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)

@@ -1,0 +1,125 @@
+"""The 10 m terminal descent (§6.3.3) and the full open-loop optimal baseline.
+
+At the handover altitude the optimiser takes over from the agent: it plans from
+[0, 0, h] with the agent's velocity and mass to r = v = 0 (the horizontal target is the
+agent's own xy), with every constraint, and the plan is flown open loop through the
+environment's dynamics, disturbances included.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from lander.config import EnvConfig
+from lander.dynamics import interpolate_knots, n_disturbance_knots, sample_initial_state
+from lander.guidance.demos import rollout_continuous
+from lander.guidance.problem import GuidanceConfig, Trajectory
+from lander.guidance.search import solve_min_fuel
+from lander.reward import glideslope_deg
+
+Array = NDArray[np.float64]
+
+
+def _disturbance_for(traj: Trajectory, config: EnvConfig, rng: np.random.Generator) -> Array:
+    """Disturbance per node interval, drawn like the env's (1 s samples, interpolated)."""
+    if not any(s > 0 for s in config.disturbance_std_n):
+        return np.broadcast_to(np.asarray(config.disturbance_mean_n), (len(traj.thrust), 3))
+    knots = rng.normal(
+        config.disturbance_mean_n, config.disturbance_std_n, size=(n_disturbance_knots(config), 3)
+    )
+    return interpolate_knots(knots, traj.t[:-1], config.disturbance_interval_s)
+
+
+def _land(
+    traj: Trajectory, config: EnvConfig, rng: np.random.Generator, offset_xy: Array
+) -> dict[str, Any]:
+    r, v, fuel = rollout_continuous(traj, config, _disturbance_for(traj, config, rng))
+    r = r + np.array([offset_xy[0], offset_xy[1], 0.0])
+    c = config
+    min_gs = float(glideslope_deg(traj.position[:-1]).min())
+    return {
+        "xy_position_m": float(math.hypot(r[0], r[1])),
+        "xy_velocity_mps": float(math.hypot(v[0], v[1])),
+        "z_velocity_mps": float(abs(v[2])),
+        "fuel_kg": fuel,
+        "landed": True,
+        "success": bool(np.linalg.norm(r) < c.r_lim_m and np.linalg.norm(v) < c.v_lim_mps),
+        "min_glideslope_deg": min_gs,
+        "glideslope_ok": min_gs >= c.gs_lim_deg - 1e-6,
+        "status": traj.status,
+    }
+
+
+def terminal_descent(
+    position: Array,
+    velocity: Array,
+    mass: float,
+    config: EnvConfig,
+    guidance: GuidanceConfig | None = None,
+    rng: np.random.Generator | None = None,
+) -> dict[str, Any]:
+    """Terminal statistics after the optimiser flies the last ``r_z`` metres.
+
+    Args:
+        position, velocity, mass: the agent's state at hand-over (r_z <= h).
+        config: the environment (its disturbances are applied to the open-loop flight).
+
+    Returns:
+        The terminal statistics of the landing (``fuel_kg`` is the terminal phase's only);
+        ``status`` is ``infeasible`` when no plan exists, in which case the lander is
+        reported as it would touch down in free fall.
+    """
+    rng = rng or np.random.default_rng(0)
+    g = guidance or GuidanceConfig(
+        gs_lim_deg=config.gs_lim_deg, tz_max_n=config.tz_max_n, discretisation="exact", n_nodes=40
+    )
+    altitude = max(float(position[2]), 1e-3)
+    speed = float(np.linalg.norm(velocity))
+    t_hi = min(30.0, 0.98 * mass / (g.alpha_t * g.rho2_n))
+    g = replace(g, t_min_s=max(0.2, altitude / max(speed, 1.0) * 0.3), t_max_s=t_hi)
+    traj = solve_min_fuel([0.0, 0.0, altitude], velocity, mass, g)
+    if not traj.ok:
+        gravity = -config.gravity_mps2[2]
+        vz = math.sqrt(velocity[2] ** 2 + 2 * gravity * altitude)  # free fall to the ground
+        return {
+            "xy_position_m": float(math.hypot(position[0], position[1])),
+            "xy_velocity_mps": float(math.hypot(velocity[0], velocity[1])),
+            "z_velocity_mps": abs(vz),
+            "fuel_kg": 0.0,
+            "landed": True,
+            "success": False,
+            "min_glideslope_deg": math.nan,
+            "glideslope_ok": False,
+            "status": traj.status,
+        }
+    return _land(traj, config, rng, np.asarray(position[:2], dtype=np.float64))
+
+
+def open_loop_baseline(
+    n_episodes: int, config: EnvConfig, seed: int = 0, guidance: GuidanceConfig | None = None
+) -> pd.DataFrame:
+    """Full-trajectory optimal open-loop flights from the env's initial-state distribution,
+    with its disturbances (the baseline of Tables 6.5 and 6.8); one row per episode."""
+    g = guidance or GuidanceConfig(
+        gs_lim_deg=config.gs_lim_deg, tz_max_n=config.tz_max_n, discretisation="exact"
+    )
+    rng = np.random.default_rng(seed)
+    rows = []
+    for episode in range(n_episodes):
+        r0, v0, m0 = sample_initial_state(rng, config)
+        traj = solve_min_fuel(r0, v0, m0, g)
+        row: dict[str, Any] = (
+            _land(traj, config, rng, np.zeros(2)) if traj.ok else {"status": traj.status}
+        )
+        row["episode"] = episode
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+__all__ = ["open_loop_baseline", "terminal_descent"]
