@@ -24,9 +24,7 @@ def main() -> None:
     args = parser(__doc__.splitlines()[0]).parse_args()
     env = make_config("demonstrations")
     config = GuidanceConfig()
-    t0 = time.perf_counter()
-    problem_for(config)
-    compile_s = time.perf_counter() - t0
+    problem_for(config)  # build the DPP problem once; its first solve compiles it
     if args.quick:
         ics = demo_initial_conditions()[::4]
         per_demo, solve_ms, fuels = [], [], []
@@ -55,7 +53,6 @@ def main() -> None:
     results.update(
         {
             "machine": machine(),
-            "compile_s": compile_s,
             "median_solve_ms": statistics.median(solve_ms),
             "seconds_per_demo": statistics.median(per_demo),
             "mean_fuel_kg_thesis_form": statistics.mean(fuels),
