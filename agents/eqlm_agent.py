@@ -1,0 +1,230 @@
+"""Algorithm 3: greedy agents whose output layer learns online with EQLM, many at once.
+
+A agents (e.g. the cells of the 512-agent grid) run in one vector env. Each has frozen
+hidden layers and a frozen target network (from a pretrained DQN), its own output layer
+beta and P = A^+ (float64), and its own random stream (the update seed). Every n_step
+environment steps each agent updates with its n_step newest transitions plus k_agent
+transitions from its agent/demonstration memory and k_random from a random-policy memory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from agents.eqlm import UpdateReport, eqlm_update, init_regularised, init_thesis
+from agents.qnet import Params, forward
+from lander.config import EnvConfig
+from lander.core import TERMINAL_KEYS
+from lander.vector import PoweredDescentVectorEnv
+
+
+@dataclass(frozen=True)
+class EQLMConfig:
+    n_step: int = 4
+    """Environment steps between updates."""
+    k_agent: int = 18
+    """Transitions per update from the agent/demonstration memory."""
+    k_random: int = 18
+    """Transitions per update from the random-policy memory."""
+    gamma: float = 0.926
+    init: str = "regularised"
+    """``regularised`` (Eq. 2.32) or ``thesis`` (Eq. 6.5)."""
+    gamma_bar: float = 1e-3
+    n_init: int = 1000
+    """Transitions per source (pretrained, random, demonstration) in the init batch."""
+
+    def __post_init__(self) -> None:
+        if self.init not in ("regularised", "thesis"):
+            raise ValueError(f"init = {self.init!r}; allowed: 'regularised', 'thesis'")
+        for name in ("n_step", "n_init"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} = {getattr(self, name)}; allowed: an integer >= 1")
+
+
+@dataclass
+class Memory:
+    """Fixed transitions (obs, action, reward, next_obs, done) shared by the agents."""
+
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+    done: np.ndarray
+
+    def take(self, index: np.ndarray) -> tuple[np.ndarray, ...]:
+        return (
+            self.obs[index],
+            self.action[index],
+            self.reward[index],
+            self.next_obs[index],
+            self.done[index],
+        )
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+
+def split_network(params: Params) -> tuple[Params, np.ndarray]:
+    """Hidden layers (frozen) and the output layer as beta (A, N3 + 1, m), bias last."""
+    hidden = [p.detach() for p in params[:-2]]
+    w, b = params[-2].detach().double().numpy(), params[-1].detach().double().numpy()
+    return hidden, np.concatenate([w, b], axis=1)
+
+
+def features(hidden: Params, obs: torch.Tensor) -> np.ndarray:
+    """Last hidden layer's outputs with the constant 1 appended: (A, n, N3 + 1) float64."""
+    h = obs
+    for layer in range(len(hidden) // 2):
+        h = torch.tanh(torch.baddbmm(hidden[2 * layer + 1], h, hidden[2 * layer]))
+    out = h.double().numpy()
+    return np.concatenate([out, np.ones((*out.shape[:2], 1))], axis=2)
+
+
+@dataclass
+class EQLMAgents:
+    """A batch of EQLM agents (see the module docstring)."""
+
+    hidden: Params
+    target: Params
+    beta: np.ndarray
+    P: np.ndarray
+    config: EQLMConfig
+    agent_memory: Memory
+    random_memory: Memory
+    rngs: list[np.random.Generator]
+    symmetric: bool = True
+    failed: dict[int, str] = field(default_factory=dict)
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        params: Params,
+        target: Params,
+        config: EQLMConfig,
+        agent_memory: Memory,
+        random_memory: Memory,
+        demo_memory: Memory,
+        init_seeds: list[int],
+        update_seeds: list[int],
+    ) -> EQLMAgents:
+        """Initialise A agents from A pretrained networks (batched like the DQN's)."""
+        hidden, beta0 = split_network(params)
+        agents = cls(
+            hidden,
+            target,
+            beta0,
+            np.zeros(0),
+            config,
+            agent_memory,
+            random_memory,
+            [np.random.default_rng([s, 1]) for s in update_seeds],
+            symmetric=config.init == "regularised",
+        )
+        h_rows, t_rows = [], []
+        for i, seed in enumerate(init_seeds):  # Eq. 6.5 / 2.32 batch: 3 x n_init transitions
+            rng = np.random.default_rng([seed, 0])
+            parts = [
+                m.take(rng.integers(0, len(m), config.n_init))
+                for m in (agent_memory, random_memory, demo_memory)
+            ]
+            batch = tuple(np.concatenate([p[j] for p in parts]) for j in range(5))
+            h, t = agents.targets_for(batch, agent=i)
+            h_rows.append(h)
+            t_rows.append(t)
+        H, T = np.stack(h_rows), np.stack(t_rows)
+        if config.init == "regularised":
+            agents.P, agents.beta = init_regularised(H, T, config.gamma_bar)
+        else:
+            agents.P = init_thesis(beta0, H, T)
+        agents.P = np.ascontiguousarray(agents.P)
+        agents.beta = np.ascontiguousarray(agents.beta)
+        return agents
+
+    @property
+    def n(self) -> int:
+        return int(self.beta.shape[0])
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        """Q (A, n, m) for observations (A, n, obs_dim)."""
+        h = features(self.hidden, torch.from_numpy(np.ascontiguousarray(obs, np.float32)))
+        return h @ self.beta
+
+    def targets_for(
+        self, batch: tuple[np.ndarray, ...], agent: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(H, T) of SPEC §2: T = Q(s, .) except T[a] = r + gamma max_a Q_target(s', a)."""
+        obs, action, reward, next_obs, done = batch
+        sl = slice(None) if agent is None else slice(agent, agent + 1)
+        hidden = [p[sl] for p in self.hidden]
+        o = torch.from_numpy(np.ascontiguousarray(obs, np.float32))
+        no = torch.from_numpy(np.ascontiguousarray(next_obs, np.float32))
+        if agent is not None:
+            o, no = o[None], no[None]
+            action, reward, done = action[None], reward[None], done[None]
+        H = features(hidden, o)
+        T = H @ self.beta[sl]
+        with torch.no_grad():
+            q_next = forward([p[sl] for p in self.target], no).amax(dim=2).double().numpy()
+        y = reward + self.config.gamma * (1.0 - done) * q_next
+        np.put_along_axis(T, action[..., None].astype(np.int64), y[..., None], axis=2)
+        return (H[0], T[0]) if agent is not None else (H, T)
+
+    def update(self, recent: tuple[np.ndarray, ...]) -> None:
+        """One EQLM step for every agent: recent (A, n_step, ...) + sampled memories."""
+        c = self.config
+        parts = [recent]
+        for memory, k in ((self.agent_memory, c.k_agent), (self.random_memory, c.k_random)):
+            if k > 0:
+                idx = np.stack([rng.integers(0, len(memory), k) for rng in self.rngs])
+                parts.append(memory.take(idx))
+        batch = tuple(np.concatenate([p[j] for p in parts], axis=1) for j in range(5))
+        H, T = self.targets_for(batch)
+        report = UpdateReport({})
+        self.P, self.beta = eqlm_update(
+            self.P, self.beta, H, T, self.symmetric, report, inplace=True
+        )
+        self.failed.update(report.failed)
+
+
+def run_online(
+    agents: EQLMAgents,
+    env_config: EnvConfig,
+    n_episodes: int,
+    env_seeds: list[int],
+    learn: bool = True,
+) -> pd.DataFrame:
+    """Each agent flies ``n_episodes`` greedy episodes, updating online if ``learn``.
+
+    Returns one row per agent and episode with the terminal statistics.
+    """
+    a = agents.n
+    env = PoweredDescentVectorEnv(a, config=env_config)
+    obs, _ = env.reset(seed=env_seeds)
+    done_count = np.zeros(a, dtype=np.int64)
+    buffer: list[tuple[np.ndarray, ...]] = []
+    rows: list[dict[str, Any]] = []
+    while (done_count < n_episodes).any():
+        q = agents.q_values(obs[:, None, :])[:, 0]
+        actions = q.argmax(axis=1)
+        nxt, reward, terminated, _, info = env.step(actions)
+        buffer.append((obs, actions, reward, info["final_obs"], terminated.astype(np.float64)))
+        obs = nxt
+        if learn and len(buffer) == agents.config.n_step:
+            recent = tuple(np.stack([b[j] for b in buffer], axis=1) for j in range(5))
+            agents.update(recent)
+        if len(buffer) == agents.config.n_step:
+            buffer = []
+        for i in np.flatnonzero(info["_terminal"]).tolist():
+            if done_count[i] < n_episodes:
+                done_count[i] += 1
+                row = {k: info["terminal"][k][i].item() for k in TERMINAL_KEYS}
+                rows.append({"agent": i, "episode": int(done_count[i]), **row})
+    return pd.DataFrame(rows).sort_values(["agent", "episode"]).reset_index(drop=True)
+
+
+__all__ = ["EQLMAgents", "EQLMConfig", "Memory", "features", "run_online", "split_network"]
