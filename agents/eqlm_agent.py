@@ -17,6 +17,7 @@ import pandas as pd
 import torch
 
 from agents.eqlm import UpdateReport, eqlm_update, init_regularised, init_thesis
+from agents.evaluate import finish_by_guidance
 from agents.qnet import Params, forward
 from lander.config import EnvConfig
 from lander.core import TERMINAL_KEYS
@@ -197,11 +198,17 @@ def run_online(
     n_episodes: int,
     env_seeds: list[int],
     learn: bool = True,
+    terminal_descent: bool = False,
 ) -> pd.DataFrame:
     """Each agent flies ``n_episodes`` greedy episodes, updating online if ``learn``.
 
+    With ``terminal_descent`` (the env needs ``handover_altitude_m``) the optimiser flies
+    the last metres of every episode that reaches the hand-over altitude (§6.3.3).
+
     Returns one row per agent and episode with the terminal statistics.
     """
+    if terminal_descent and env_config.handover_altitude_m is None:
+        raise ValueError("terminal_descent needs an env with handover_altitude_m (e.g. 10.0)")
     a = agents.n
     env = PoweredDescentVectorEnv(a, config=env_config)
     obs, _ = env.reset(seed=env_seeds)
@@ -223,8 +230,29 @@ def run_online(
             if done_count[i] < n_episodes:
                 done_count[i] += 1
                 row = {k: info["terminal"][k][i].item() for k in TERMINAL_KEYS}
+                if terminal_descent and not row["truncated"] and info["position"][i, 2] > 0:
+                    row.update(
+                        finish_by_guidance(
+                            info, i, env_config, env_seeds[i] * 100_003 + int(done_count[i]), row
+                        )
+                    )
                 rows.append({"agent": i, "episode": int(done_count[i]), **row})
     return pd.DataFrame(rows).sort_values(["agent", "episode"]).reset_index(drop=True)
 
 
-__all__ = ["EQLMAgents", "EQLMConfig", "Memory", "features", "run_online", "split_network"]
+def agent_test_tables(frame: pd.DataFrame) -> dict[int, pd.DataFrame]:
+    """The Table 4.4-format test table of each agent of a :func:`run_online` frame."""
+    from lander.stats import terminal_table
+
+    return {int(str(a)): terminal_table(g) for a, g in frame.groupby("agent")}
+
+
+__all__ = [
+    "EQLMAgents",
+    "EQLMConfig",
+    "Memory",
+    "agent_test_tables",
+    "features",
+    "run_online",
+    "split_network",
+]

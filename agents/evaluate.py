@@ -77,9 +77,7 @@ def evaluate(
             row["episode"] = episode_of_row[i]
             if terminal_descent and not row["truncated"] and info["position"][i, 2] > 0:
                 row.update(
-                    _finish_by_guidance(
-                        info, i, env_config, episode_seed(seed, row["episode"]), row
-                    )
+                    finish_by_guidance(info, i, env_config, episode_seed(seed, row["episode"]), row)
                 )
             rows.append(row)
         if info["_terminal"].any():
@@ -101,9 +99,10 @@ def evaluate(
     return terminal_table(frame), frame
 
 
-def _finish_by_guidance(
+def finish_by_guidance(
     info: dict[str, Any], i: int, config: EnvConfig, seed: int, row: dict[str, Any]
 ) -> dict[str, Any]:
+    """Terminal statistics after the optimiser lands env ``i`` from its hand-over state."""
     from lander.guidance.terminal import terminal_descent
 
     landing = terminal_descent(
@@ -120,4 +119,4 @@ def _finish_by_guidance(
     return landing
 
 
-__all__ = ["Policy", "episode_seed", "evaluate", "greedy_policy"]
+__all__ = ["Policy", "episode_seed", "evaluate", "finish_by_guidance", "greedy_policy"]

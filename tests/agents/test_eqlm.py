@@ -12,7 +12,7 @@ from agents.eqlm import (
     init_regularised,
     init_thesis,
 )
-from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, run_online
+from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, agent_test_tables, run_online
 from lander.config import make_config
 
 from .conftest import synthetic_demos
@@ -182,3 +182,35 @@ def test_inplace_update_equals_the_copying_one_and_isolates_nan():
     np.testing.assert_array_equal(P[1], P_before[1])  # the broken agent is untouched
     with pytest.raises(EQLMError, match="inplace"):
         eqlm_update(P.astype(np.float32), beta, H, T, inplace=True)
+
+
+def test_online_test_episodes_with_the_terminal_descent():
+    agents, _ = _agents()
+    env = make_config(
+        "disturbed",
+        handover_altitude_m=10.0,
+        init_distribution="normal",
+        init_position_mean_m=(2.0, 1.0, 25.0),
+        init_position_std_m=0.5,
+        init_velocity_mean_mps=(0.0, 0.0, -2.0),
+        init_velocity_std_mps=0.2,
+    )
+    frame = run_online(agents, env, 1, env_seeds=[1, 2], terminal_descent=True)
+    assert frame["landed"].all() and frame["guidance_status"].notna().all()
+    tables = agent_test_tables(frame)
+    assert set(tables) == {0, 1} and "fuel (kg)" in tables[0].index
+    with pytest.raises(ValueError, match="handover"):
+        run_online(agents, make_config("disturbed"), 1, [1, 2], terminal_descent=True)
+
+
+def test_weight_change_study(tmp_path):
+    from agents.weight_change import plot_weight_change, weight_change_study
+
+    frame = weight_change_study(runs=1, steps=3, hidden=(8, 8, 8))
+    assert set(frame["method"]) == {"eqlm", "rmsprop_lr=1e-05", "rmsprop_lr=0.0001"}
+    assert len(frame) == 9 and (frame["norm"] > 0).all()
+    fast = frame[frame.method == "rmsprop_lr=0.0001"]["norm"].to_numpy()
+    slow = frame[frame.method == "rmsprop_lr=1e-05"]["norm"].to_numpy()
+    assert (fast > slow).all()  # ten times the learning rate moves beta further
+    png = plot_weight_change(frame, tmp_path / "w.png")
+    assert png.stat().st_size > 1000
