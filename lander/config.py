@@ -18,6 +18,14 @@ from typing import Any, Literal
 Vec3 = tuple[float, float, float]
 
 ObservationType = Literal["shaped", "raw"]
+TargetProfile = Literal["heuristic", "polynomial"]
+
+#: Table A.1: per axis (c_i1, c_i2, c_i3) of v_targ_i = c_i3 r_i^3 + c_i2 r_i^2 + c_i1 r_i.
+TABLE_A1_COEFFS = (
+    (-3.199e-2, -4.688e-6, 0.0),
+    (-6.153e-2, 1.459e-6, 4.399e-8),
+    (-6.796e-2, 1.582e-5, 0.0),
+)
 InitDistribution = Literal["uniform", "normal"]
 
 #: Thrust magnitude limit of chapter 5 (Table 5.1), newtons.
@@ -119,6 +127,11 @@ class EnvConfig:
     """Descent rate subtracted in v_hat below the aim altitude (Eq. 4.10)."""
     norm_eps: float = 1e-6
     """Guard of the divisions by ||r_hat|| and ||v_hat||."""
+    target_velocity_profile: TargetProfile = "heuristic"
+    """``heuristic``: v_targ of Eq. 4.6-4.11; ``polynomial``: Eq. A.1 per axis with
+    ``target_velocity_coeffs`` (Appendix A)."""
+    target_velocity_coeffs: tuple[tuple[float, ...], ...] = TABLE_A1_COEFFS
+    """Per axis x, y, z: (c_1, c_2, c_3, ...) of v_targ_i = sum_d c_d r_i^d (no constant)."""
 
     # --- observations and termination ---
     observation: ObservationType = "shaped"
@@ -150,6 +163,19 @@ class EnvConfig:
             object.__setattr__(self, "n_levels", tuple(self.n_levels))
         elif isinstance(self.n_levels, int):
             object.__setattr__(self, "n_levels", (self.n_levels,) * 3)
+        if isinstance(self.target_velocity_coeffs, list | tuple) and not isinstance(
+            self.target_velocity_coeffs, str
+        ):
+            try:
+                coeffs = tuple(
+                    tuple(float(c) for c in axis) for axis in self.target_velocity_coeffs
+                )
+            except (TypeError, ValueError):
+                raise ConfigError(
+                    f"target_velocity_coeffs = {self.target_velocity_coeffs!r} is invalid; "
+                    "allowed: three sequences of numbers (x, y, z)"
+                ) from None
+            object.__setattr__(self, "target_velocity_coeffs", coeffs)
         if isinstance(self.raw_scale, list | tuple):
             object.__setattr__(self, "raw_scale", tuple(float(s) for s in self.raw_scale))
         _validate(self)
@@ -300,6 +326,24 @@ def _validate(c: EnvConfig) -> None:
     )
     _require(c.observation in ("shaped", "raw"), "observation", c.observation, "'shaped' or 'raw'")
     _require(
+        c.target_velocity_profile in ("heuristic", "polynomial"),
+        "target_velocity_profile",
+        c.target_velocity_profile,
+        "'heuristic' or 'polynomial'",
+    )
+    coeffs = c.target_velocity_coeffs
+    _require(
+        isinstance(coeffs, tuple)
+        and len(coeffs) == 3
+        and all(
+            isinstance(axis, tuple) and len(axis) >= 1 and all(math.isfinite(x) for x in axis)
+            for axis in coeffs
+        ),
+        "target_velocity_coeffs",
+        coeffs,
+        "three non-empty sequences of finite numbers (x, y, z), each (c_1, c_2, ...)",
+    )
+    _require(
         len(c.raw_scale) == 7 and all(_finite(float(s)) for s in c.raw_scale),
         "raw_scale",
         c.raw_scale,
@@ -356,12 +400,43 @@ SCENARIOS: dict[str, dict[str, Any]] = {
 }
 
 
+# Appendix A (Table A.2, §A.2): a polynomial target velocity, raw state, 7 x 7 x 3 actions.
+SCENARIOS["appendix-a"] = {
+    "gs_lim_deg": 0.0,
+    "disturbance_mean_n": 0.0,
+    "disturbance_std_n": 100.0,
+    "init_position_low_m": (400.0, -1100.0, 2400.0),
+    "init_position_high_m": (1100.0, 1100.0, 2600.0),
+    "init_velocity_low_mps": (-75.0, -35.0, -95.0),
+    "init_velocity_high_mps": (-5.0, 35.0, -65.0),
+    "init_mass_low_kg": 2000.0,
+    "init_mass_high_kg": 2000.0,
+    "observation": "raw",
+    "n_levels": (7, 7, 3),
+    "tmax_xy_n": 10_000.0,
+    "tz_max_n": 13_000.0,
+    "target_velocity_profile": "polynomial",
+    "target_velocity_coeffs": TABLE_A1_COEFFS,
+}
+
+#: §A.3: the fixed initial state of the Appendix A test episodes (disturbances only).
+APPENDIX_A_TEST_STATE = {
+    "init_distribution": "normal",
+    "init_position_mean_m": (1000.0, 1000.0, 2500.0),
+    "init_position_std_m": 0.0,
+    "init_velocity_mean_mps": (-60.0, 30.0, -90.0),
+    "init_velocity_std_mps": 0.0,
+    "init_mass_mean_kg": 2000.0,
+    "init_mass_std_kg": 0.0,
+}
+
+
 def make_config(scenario: str = "nominal", **overrides: Any) -> EnvConfig:
     """The configuration of a named scenario with any field overridden.
 
     Args:
         scenario: one of :data:`SCENARIOS` (``nominal``, ``demonstrations``, ``disturbed``,
-            ``changed``).
+            ``changed``, ``appendix-a``).
         **overrides: any :class:`EnvConfig` field.
 
     Raises:
@@ -373,8 +448,10 @@ def make_config(scenario: str = "nominal", **overrides: Any) -> EnvConfig:
 
 
 __all__ = [
+    "APPENDIX_A_TEST_STATE",
     "RHO_2_N",
     "SCENARIOS",
+    "TABLE_A1_COEFFS",
     "TMAX_XY_CH5_N",
     "ConfigError",
     "EnvConfig",

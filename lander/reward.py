@@ -50,9 +50,23 @@ def target_velocity(
     v_hat = velocity + np.where(high_col, offset_high, offset_low)  # Eq. 4.10
     r_hat_norm = np.maximum(norm3(r_hat), c.norm_eps)
     t_go = r_hat_norm / np.maximum(norm3(v_hat), c.norm_eps)  # Eq. 4.8
+    if c.target_velocity_profile == "polynomial":
+        return polynomial_target_velocity(position, c.target_velocity_coeffs), t_go
     tau = np.where(high, c.tau1_s, c.tau2_s)  # Eq. 4.11
     scale = (np.exp(-t_go / tau) - 1.0) * (v0_norm / r_hat_norm)  # Eq. 4.6
     return r_hat * scale[:, None], t_go
+
+
+def polynomial_target_velocity(position: Array, coeffs: tuple[tuple[float, ...], ...]) -> Array:
+    """Eq. A.1 per axis: v_targ_i = sum_d c_id r_i^d, d = 1 .. len(coeffs[i]), Horner form."""
+    out = np.empty_like(position)
+    for axis in range(3):
+        r = position[:, axis]
+        acc = np.zeros_like(r)
+        for c in reversed(coeffs[axis]):
+            acc = (acc + c) * r
+        out[:, axis] = acc
+    return out
 
 
 _Z_ONLY = np.array([0.0, 0.0, 1.0])
@@ -131,6 +145,7 @@ __all__ = [
     "norm3",
     "norm_xy",
     "observe",
+    "polynomial_target_velocity",
     "shaped_reward",
     "success_condition",
     "target_velocity",

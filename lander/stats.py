@@ -26,15 +26,37 @@ def episodes_frame(episodes: Iterable[Mapping[str, Any]] | pd.DataFrame) -> pd.D
     return frame
 
 
-def terminal_table(episodes: Iterable[Mapping[str, Any]] | pd.DataFrame) -> pd.DataFrame:
+def reward_hacking(frame: pd.DataFrame, v_lim_mps: float = 2.0) -> dict[str, int]:
+    """Counts that expose reward hacking (Appendix A, chapter 4): episodes that reached
+    r_z <= 0, that ended by truncation (hovering), and that landed faster than v_lim."""
+    landed = frame["landed"].astype(bool) if "landed" in frame else pd.Series(False, frame.index)
+    truncated = (
+        frame["truncated"].astype(bool) if "truncated" in frame else pd.Series(False, frame.index)
+    )
+    speed = (
+        frame["xy_velocity_mps"].astype(float) ** 2 + frame["z_velocity_mps"].astype(float) ** 2
+    ) ** 0.5
+    return {
+        "landed": int(landed.sum()),
+        "truncated": int(truncated.sum()),
+        "hard_landings": int((landed & (speed >= v_lim_mps)).sum()),
+    }
+
+
+def terminal_table(
+    episodes: Iterable[Mapping[str, Any]] | pd.DataFrame, v_lim_mps: float = 2.0
+) -> pd.DataFrame:
     """Mean, min, max and std of the terminal state over finished episodes (Table 4.4).
 
     Args:
         episodes: terminal-statistics dicts (``info["terminal"]``) or a DataFrame of them.
+        v_lim_mps: the landing-speed limit of the hard-landing count.
 
     Returns:
         A DataFrame indexed by metric (with units) with columns mean, min, max, std, and
-        ``attrs`` holding ``episodes``, ``success_rate`` and ``glideslope_rate``.
+        ``attrs`` holding ``episodes``, ``success_rate``, ``glideslope_rate`` and the
+        reward-hacking counts of :func:`reward_hacking` (``landed``, ``truncated``,
+        ``hard_landings``).
     """
     frame = episodes_frame(episodes)
     if frame.empty:
@@ -55,14 +77,18 @@ def terminal_table(episodes: Iterable[Mapping[str, Any]] | pd.DataFrame) -> pd.D
     table.attrs["glideslope_rate"] = float(frame["glideslope_ok"].astype(float).mean())
     if "landed" in frame.columns:
         table.attrs["landed_rate"] = float(frame["landed"].astype(float).mean())
+    table.attrs.update(reward_hacking(frame, v_lim_mps))
+    table.attrs["v_lim_mps"] = v_lim_mps
     return table
 
 
 def terminal_table_markdown(
-    episodes: Iterable[Mapping[str, Any]] | pd.DataFrame, floatfmt: str = ".3f"
+    episodes: Iterable[Mapping[str, Any]] | pd.DataFrame,
+    floatfmt: str = ".3f",
+    v_lim_mps: float = 2.0,
 ) -> str:
-    """The terminal table as Markdown, with the success and glideslope rates below it."""
-    table = terminal_table(episodes)
+    """The terminal table as Markdown, with the rates and reward-hacking counts below it."""
+    table = terminal_table(episodes, v_lim_mps)
     text = table.to_markdown(floatfmt=floatfmt)
     a = table.attrs
     lines = [
@@ -71,8 +97,17 @@ def terminal_table_markdown(
         f"episodes: {a['episodes']}, success rate: {a['success_rate']:.1%}, "
         f"glideslope satisfied: {a['glideslope_rate']:.1%}"
         + (f", landed: {a['landed_rate']:.1%}" if "landed_rate" in a else ""),
+        f"reward hacking: {a['landed']} of {a['episodes']} reached r_z <= 0, "
+        f"{a['truncated']} truncated (hovering), {a['hard_landings']} landed at >= "
+        f"{a['v_lim_mps']:g} m/s",
     ]
     return "\n".join(lines)
 
 
-__all__ = ["TABLE_METRICS", "episodes_frame", "terminal_table", "terminal_table_markdown"]
+__all__ = [
+    "TABLE_METRICS",
+    "episodes_frame",
+    "reward_hacking",
+    "terminal_table",
+    "terminal_table_markdown",
+]

@@ -17,6 +17,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--tz-constraint", choices=["thesis", "lossless", "off"], default="thesis")
     p.add_argument("--nodes", type=int, default=100, help="time steps of the optimiser")
     p.add_argument("--stats", type=Path, default=None, help="also write per-IC stats (CSV)")
+    p.add_argument(
+        "--fit-target-velocity",
+        action="store_true",
+        help="fit Eq. A.1's polynomial target velocity to the optimal trajectories",
+    )
+    p.add_argument("--degrees", default="2,3,2", help="polynomial degree per axis: x,y,z")
     p.set_defaults(func=run)
 
 
@@ -39,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         bar.total = total
         bar.update(done - bar.n)
 
-    demos, stats, _ = make_demonstrations(args.state, guidance, env, progress)
+    demos, stats, records = make_demonstrations(args.state, guidance, env, progress)
     bar.close()
     path = save_demonstrations(
         args.out, demos, env, extra={"guidance": dataclasses.asdict(guidance)}
@@ -47,6 +53,21 @@ def run(args: argparse.Namespace) -> int:
     if args.stats is not None:
         stats.to_csv(args.stats, index=False)
     print(statistics_tables(stats))
+    if args.fit_target_velocity:
+        from lander.guidance.fit import coefficients_table, fit_from_trajectories
+        from lander.guidance.problem import Trajectory
+
+        trajectories = [r if isinstance(r, Trajectory) else r.trajectory for r in records]
+        try:
+            degrees = [int(d) for d in args.degrees.split(",")]
+        except ValueError:
+            raise ValueError(
+                f"--degrees {args.degrees!r}: expected three integers like 2,3,2"
+            ) from None
+        fitted = fit_from_trajectories(trajectories, degrees)
+        print("\nTarget velocity (Eq. A.1) fitted to the optimal trajectories:\n")
+        print(coefficients_table(fitted))
+        print(f"\nenv override: target_velocity_coeffs = {[list(c) for c in fitted]}")
     print(
         f"\n{len(demos)} transitions from {int((stats['status'] == 'optimal').sum())} "
         f"trajectories written to {path}"

@@ -353,6 +353,7 @@ class StudyDriver:
                 experiment_id=self.experiment_id,
                 parent_run_id=run_id,
                 demos=self.spec.demos,
+                test_env=dict(self.spec.test_env),
             )
             refs.append(remote.remote(task))
         return _InFlight(trial, run_id, refs)

@@ -94,6 +94,8 @@ class StudySpec(_Model):
     """A list of seeds, or a count n meaning seeds 0 .. n-1."""
     episodes: int = Field(ge=2)
     test_episodes: int = Field(0, ge=0)
+    test_env: dict[str, Any] = Field(default_factory=dict)
+    """Environment overrides for the test episodes only (e.g. a fixed initial state)."""
     loss: Literal["area", "reward", "reward_last_n"] = "reward"
     loss_last_n: int = Field(500, ge=1)
     """Episodes averaged by ``reward_last_n`` (``reward`` is the thesis's 500)."""
@@ -174,6 +176,7 @@ class StudySpec(_Model):
             "loss": self.loss,
             "agent": self.agent.model_dump(),
             "env": self.env.model_dump(),
+            "test_env": self.test_env,
         }
 
 
@@ -197,7 +200,8 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         )
     names = list(spec.search_space) if spec.kind == "tpe" else list(spec.grid)
     try:
-        spec.configs({})
+        _, env = spec.configs({})
+        env.replace(**spec.test_env)
         for name in names:
             _check_name(name)
         if spec.kind == "grid":

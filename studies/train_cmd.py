@@ -170,11 +170,13 @@ def run(args: argparse.Namespace) -> int:
             )
             frame.insert(0, "seed", seed)
             frames.append(frame)
-            sections.append(f"## seed {seed}\n\n{terminal_table_markdown(frame)}\n")
+            table = terminal_table_markdown(frame, v_lim_mps=env_config.v_lim_mps)
+            sections.append(f"## seed {seed}\n\n{table}\n")
         if frames:
             pooled = pd.concat(frames, ignore_index=True)
             pooled.to_parquet(out / "test_episodes.parquet", index=False)
-            sections.insert(0, f"## all seeds\n\n{terminal_table_markdown(pooled)}\n")
+            table = terminal_table_markdown(pooled, v_lim_mps=env_config.v_lim_mps)
+            sections.insert(0, f"## all seeds\n\n{table}\n")
         text = f"# Test episodes: {args.preset}, {args.test_episodes} per seed\n\n" + "\n".join(
             sections
         )

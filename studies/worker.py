@@ -49,6 +49,7 @@ class SeedTask:
     experiment_id: str
     parent_run_id: str
     demos: str | None = None
+    test_env: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -95,8 +96,12 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
             out.seed_losses[seed] = loss
             metrics.append(Metric("loss", loss, _now(), 0))
             if task.test_episodes > 0:
+                test_env = env.replace(**task.test_env) if task.test_env else env
                 table, _ = evaluate(
-                    greedy_policy(result.params, i), task.test_episodes, config=env, seed=seed
+                    greedy_policy(result.params, i),
+                    task.test_episodes,
+                    config=test_env,
+                    seed=seed,
                 )
                 metrics.extend(_table_metrics(table))
         params = [Param("seed", str(seed)), Param("episodes", str(task.episodes))]

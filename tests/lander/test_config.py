@@ -20,7 +20,7 @@ def test_defaults_match_the_spec():
 
 
 def test_presets():
-    assert set(SCENARIOS) == {"nominal", "demonstrations", "disturbed", "changed"}
+    assert set(SCENARIOS) == {"nominal", "demonstrations", "disturbed", "changed", "appendix-a"}
     nominal = make_config("nominal")
     assert nominal.gs_lim_deg == 0 and nominal.tmax_xy_n == 5000 and not nominal.disturbed
     demo = make_config("demonstrations")

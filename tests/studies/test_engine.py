@@ -331,3 +331,28 @@ def test_lander_ui_serves_the_store_on_loopback(tmp_path):
     finally:
         os.killpg(proc.pid, signal.SIGTERM)
         proc.wait(timeout=30)
+
+
+def test_appendix_a_spec_runs_on_a_tiny_budget(tmp_path):
+    import tomllib
+
+    from studies.sweep_cmd import bundled_spec
+
+    data = tomllib.loads(bundled_spec("appendix-a.toml").read_text())
+    data.update(
+        seeds=2,
+        episodes=3,
+        test_episodes=2,
+        name="appendix-a-tiny",
+        agent={
+            "preset": "raw-reward",
+            "overrides": {"hidden": [8, 8], "batch_size": 8, "replay_capacity": 500},
+        },
+        bootstrap={"n_resamples": 500},
+    )
+    data["parallel"]["seeds_per_task"] = 2
+    summary = run_sweep(parse_spec(data), SweepOptions(root=tmp_path))
+    assert summary.finished == 1 and summary.best_value is not None
+    client = MlflowClient(summary.tracking_uri)
+    seeds = client.search_runs([summary.experiment_id], "tags.`lander.kind` = 'seed'")
+    assert len(seeds) == 2 and all("test_mean_xy_position_m" in r.data.metrics for r in seeds)
