@@ -43,6 +43,7 @@ def evaluate(
     config: EnvConfig | None = None,
     num_envs: int = 256,
     terminal_descent: bool = False,
+    continuous: bool = False,
     **overrides: Any,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Run ``n_episodes`` greedy test episodes (no learning) and tabulate them.
@@ -62,14 +63,16 @@ def evaluate(
     if terminal_descent and env_config.handover_altitude_m is None:
         raise ValueError("terminal_descent needs an env with handover_altitude_m (e.g. 10.0)")
     b = min(num_envs, n_episodes)
-    env = PoweredDescentVectorEnv(b, config=env_config, autoreset=False)
+    env = PoweredDescentVectorEnv(b, config=env_config, continuous=continuous, autoreset=False)
     episode_of_row = list(range(b))
     obs, _ = env.reset(seed=[episode_seed(seed, j) for j in episode_of_row])
     running = np.ones(b, dtype=np.bool_)
     next_episode = b
     rows: list[dict[str, Any]] = []
     while running.any():
-        actions = np.where(running, policy(obs), 0)
+        chosen = np.asarray(policy(obs))
+        fill = 0.0 if continuous else 0  # rows out of episodes: any valid action
+        actions = np.where(running.reshape((-1,) + (1,) * (chosen.ndim - 1)), chosen, fill)
         obs, _, _, _, info = env.step(actions)
         finished = np.flatnonzero(info["_terminal"] & running).tolist()
         for i in finished:

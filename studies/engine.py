@@ -159,6 +159,10 @@ def suggest(trial: optuna.Trial, spec: StudySpec) -> dict[str, Any]:
     """Ask for every parameter of the spec (define-by-run)."""
     if spec.kind == "grid":
         return {name: trial.suggest_categorical(name, values) for name, values in spec.grid.items()}
+    if spec.search_space_fn is not None:
+        from agents.registry import kind_of
+
+        return kind_of(spec.agent.preset).search_spaces[spec.search_space_fn](trial)
     params: dict[str, Any] = {}
     for name, p in spec.search_space.items():
         if p.type == "categorical":
@@ -311,7 +315,8 @@ class StudyDriver:
         trial = self.study.ask()
         params = suggest(trial, self.spec)
         agent, env = self.spec.configs(params)
-        trial.set_user_attr("hidden", list(agent.hidden))
+        if hasattr(agent, "hidden"):
+            trial.set_user_attr("hidden", list(agent.hidden))
         run = self.client.create_run(
             self.experiment_id,
             run_name=f"trial-{trial.number}",
@@ -340,6 +345,7 @@ class StudyDriver:
         for start in range(0, len(seeds), par.seeds_per_task):
             task = SeedTask(
                 study=self.spec.name,
+                preset=self.spec.agent.preset,
                 trial=trial.number,
                 seeds=seeds[start : start + par.seeds_per_task],
                 agent=agent.to_dict(),

@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from agents.config import PRESET_ENVIRONMENTS, PRESETS, AgentConfigError, DQNConfig, get_preset
+from agents.config import PRESET_ENVIRONMENTS, AgentConfigError, DQNConfig, get_preset
 from lander.config import ConfigError, EnvConfig, make_config
 
 
@@ -63,6 +63,8 @@ class AgentSpec(_Model):
 class EnvSpec(_Model):
     scenario: str | None = None
     """Default: the scenario the preset was used in."""
+    id: str | None = None
+    """Optional env id; it must match the agent's action space (checked)."""
     overrides: dict[str, Any] = Field(default_factory=dict)
 
 
@@ -102,6 +104,8 @@ class StudySpec(_Model):
     n_trials: int | None = Field(None, ge=1)
     """TPE: trials to run; grid: defaults to the size of the grid."""
     search_space: dict[str, ParamSpec] = Field(default_factory=dict)
+    search_space_fn: str | None = None
+    """A registered define-by-run search space instead, e.g. ``sample_ppo_params``."""
     grid: dict[str, list[Any]] = Field(default_factory=dict)
     demos: str | None = None
     """Demonstration file for presets with k_demo > 0."""
@@ -115,8 +119,8 @@ class StudySpec(_Model):
 
     @model_validator(mode="after")
     def _check(self) -> StudySpec:
-        if self.kind == "tpe" and not self.search_space:
-            raise ValueError("a 'tpe' study needs a [search_space]")
+        if self.kind == "tpe" and not self.search_space and self.search_space_fn is None:
+            raise ValueError("a 'tpe' study needs a [search_space] or a search_space_fn")
         if self.kind == "tpe" and self.n_trials is None:
             raise ValueError("a 'tpe' study needs n_trials")
         if self.kind == "grid" and not self.grid:
@@ -145,11 +149,23 @@ class StudySpec(_Model):
     def scenario(self) -> str:
         return self.env.scenario or PRESET_ENVIRONMENTS.get(self.agent.preset, ("nominal", {}))[0]
 
-    def configs(self, params: dict[str, Any]) -> tuple[DQNConfig, EnvConfig]:
+    def configs(self, params: dict[str, Any]) -> tuple[Any, EnvConfig]:
         """The agent and environment configuration of a trial with these parameters."""
+        from agents.registry import kind_of
+
+        kind = kind_of(self.agent.preset)
         agent_over = dict(self.agent.overrides)
         env_over = dict(PRESET_ENVIRONMENTS.get(self.agent.preset, ("nominal", {}))[1])
         env_over.update(self.env.overrides)
+        if kind.name != "dqn":
+            for name, value in params.items():
+                if name.startswith("env."):
+                    env_over[name[4:]] = value
+                else:
+                    agent_over[name] = value
+            return kind.make_config(self.agent.preset, agent_over), make_config(
+                self.scenario, **env_over
+            )
         hidden = list(get_preset(self.agent.preset, **agent_over).hidden)
         for name, value in params.items():
             if name.startswith("env."):
@@ -194,10 +210,28 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         spec = StudySpec.model_validate(data)
     except ValidationError as exc:
         raise SpecError(_format_errors(source, exc)) from None
-    if spec.agent.preset not in PRESETS:
+    from agents.registry import all_presets, check_env_id, kind_of
+
+    if spec.agent.preset not in all_presets():
         raise SpecError(
-            f"{source}: agent.preset: {spec.agent.preset!r} is unknown; allowed: {sorted(PRESETS)}"
+            f"{source}: agent.preset: {spec.agent.preset!r} is unknown; allowed: {all_presets()}"
         )
+    kind = kind_of(spec.agent.preset)
+    try:
+        check_env_id(spec.agent.preset, spec.env.id)
+    except AgentConfigError as exc:
+        raise SpecError(f"{source}: env.id: {exc}") from None
+    if spec.search_space_fn is not None and spec.search_space_fn not in kind.search_spaces:
+        raise SpecError(
+            f"{source}: search_space_fn: {spec.search_space_fn!r} is not registered for "
+            f"{kind.name}; allowed: {sorted(kind.search_spaces)}"
+        )
+    if kind.name != "dqn":
+        try:
+            spec.configs({})
+        except (ConfigError, AgentConfigError, ValueError, TypeError) as exc:
+            raise SpecError(f"{source}: agent.overrides: {exc}") from None
+        return spec
     names = list(spec.search_space) if spec.kind == "tpe" else list(spec.grid)
     try:
         _, env = spec.configs({})

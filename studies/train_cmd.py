@@ -17,9 +17,10 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from agents.config import PRESET_ENVIRONMENTS, PRESETS, get_preset
+from agents.config import PRESET_ENVIRONMENTS
 from agents.dqn import CHECKPOINT_NAME, DQNTrainer
 from agents.evaluate import evaluate, greedy_policy
+from agents.registry import all_presets, check_env_id, kind_of, save_weights
 from lander.config import SCENARIOS, EnvConfig, make_config
 from lander.demo_file import load_demonstrations
 from lander.stats import terminal_table_markdown
@@ -60,7 +61,12 @@ def parse_assignments(items: list[str], option: str) -> dict[str, Any]:
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("train", help="train DQN seeds of a preset and test them")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="reward-optimised")
+    p.add_argument("--preset", choices=all_presets(), default="reward-optimised")
+    p.add_argument(
+        "--env-id",
+        default=None,
+        help="env id to check against the preset (default: the preset's own)",
+    )
     p.add_argument(
         "--state",
         choices=["shaped", "raw"],
@@ -99,8 +105,10 @@ def add_parser(sub: Any) -> None:
 
 
 def build_configs(args: argparse.Namespace) -> tuple[Any, EnvConfig]:
-    agent = get_preset(args.preset, **parse_assignments(args.agent, "--agent"))
-    scenario, env_overrides = PRESET_ENVIRONMENTS[args.preset]
+    kind = kind_of(args.preset)
+    check_env_id(args.preset, args.env_id)
+    agent = kind.make_config(args.preset, parse_assignments(args.agent, "--agent"))
+    scenario, env_overrides = PRESET_ENVIRONMENTS.get(args.preset, ("nominal", {}))
     overrides = dict(env_overrides)
     if args.state is not None:
         overrides["observation"] = args.state
@@ -111,9 +119,56 @@ def build_configs(args: argparse.Namespace) -> tuple[Any, EnvConfig]:
 def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     agent, env_config = build_configs(args)
+    kind = kind_of(args.preset)
     seeds = parse_seeds(args.seeds)
     demos = load_demonstrations(args.demos) if args.demos is not None else None
     out: Path = args.out
+    if kind.name == "dqn":
+        episodes, policies, diverged = _train_dqn(args, agent, env_config, seeds, demos, out)
+    else:
+        if args.resume:
+            raise ValueError(f"--resume: {kind.name} runs (SB3) cannot be resumed; rerun them")
+        if (out / "episodes.parquet").exists():
+            raise ValueError(f"{out} already holds a run; pick another --out")
+        output = kind.train(agent, env_config, seeds, args.episodes, demos)
+        save_weights(output, out)
+        episodes, policies, diverged = output.episodes, output.policies, output.diverged
+    _write_run_json(args, agent, env_config, seeds, out)
+    episodes.to_parquet(out / "episodes.parquet", index=False)
+    summary = {"diverged": {str(k): v for k, v in diverged.items()}}
+    if diverged:
+        print(f"diverged seeds (seed: episode): {diverged}")
+    if args.test_episodes > 0:
+        _write_test_tables(args, env_config, seeds, policies, diverged, kind.continuous, out)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"outputs in {out}")
+    return 0
+
+
+def _write_run_json(
+    args: argparse.Namespace, agent: Any, env: EnvConfig, seeds: list[int], out: Path
+) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    data = {
+        "preset": args.preset,
+        "agent_kind": kind_of(args.preset).name,
+        "agent": agent.to_dict(),
+        "env": env.to_dict(),
+        "seeds": seeds,
+        "episodes": args.episodes,
+        "demos": None if args.demos is None else str(args.demos),
+    }
+    (out / "run.json").write_text(json.dumps(data, indent=2))
+
+
+def _train_dqn(
+    args: argparse.Namespace,
+    agent: Any,
+    env_config: EnvConfig,
+    seeds: list[int],
+    demos: Any,
+    out: Path,
+) -> tuple[pd.DataFrame, list[Any], dict[int, int]]:
     has_checkpoint = (out / CHECKPOINT_NAME).is_file()
     if has_checkpoint and not args.resume:
         raise ValueError(
@@ -124,20 +179,6 @@ def run(args: argparse.Namespace) -> int:
         _check_same_run(trainer, agent, env_config, seeds, args.episodes)
     else:
         trainer = DQNTrainer(agent, env_config, seeds, args.episodes, demos)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "run.json").write_text(
-        json.dumps(
-            {
-                "preset": args.preset,
-                "agent": agent.to_dict(),
-                "env": env_config.to_dict(),
-                "seeds": seeds,
-                "episodes": args.episodes,
-                "demos": None if args.demos is None else str(args.demos),
-            },
-            indent=2,
-        )
-    )
     total = args.episodes * len(seeds)
     bar = tqdm(
         total=total, initial=len(trainer.rows), unit="ep", desc="training", dynamic_ncols=True
@@ -153,38 +194,41 @@ def run(args: argparse.Namespace) -> int:
     bar.update(len(trainer.rows) - bar.n)
     bar.close()
     result = trainer.result()
-    result.episodes.to_parquet(out / "episodes.parquet", index=False)
-    summary = {"diverged": {str(k): v for k, v in result.diverged.items()}}
-    if result.diverged:
-        print(f"diverged seeds (seed: episode): {result.diverged}")
-    if args.test_episodes > 0:
-        sections, frames = [], []
-        for i, seed in enumerate(seeds):
-            if seed in result.diverged:
-                sections.append(
-                    f"## seed {seed}\n\ndiverged during episode {result.diverged[seed]}\n"
-                )
-                continue
-            _, frame = evaluate(
-                greedy_policy(result.params, i), args.test_episodes, config=env_config, seed=seed
-            )
-            frame.insert(0, "seed", seed)
-            frames.append(frame)
-            table = terminal_table_markdown(frame, v_lim_mps=env_config.v_lim_mps)
-            sections.append(f"## seed {seed}\n\n{table}\n")
-        if frames:
-            pooled = pd.concat(frames, ignore_index=True)
-            pooled.to_parquet(out / "test_episodes.parquet", index=False)
-            table = terminal_table_markdown(pooled, v_lim_mps=env_config.v_lim_mps)
-            sections.insert(0, f"## all seeds\n\n{table}\n")
-        text = f"# Test episodes: {args.preset}, {args.test_episodes} per seed\n\n" + "\n".join(
-            sections
+    policies = [greedy_policy(result.params, i) for i in range(len(seeds))]
+    return result.episodes, policies, result.diverged
+
+
+def _write_test_tables(
+    args: argparse.Namespace,
+    env_config: EnvConfig,
+    seeds: list[int],
+    policies: list[Any],
+    diverged: dict[int, int],
+    continuous: bool,
+    out: Path,
+) -> None:
+    sections, frames = [], []
+    for seed, policy in zip(seeds, policies, strict=True):
+        if seed in diverged:
+            sections.append(f"## seed {seed}\n\ndiverged during episode {diverged[seed]}\n")
+            continue
+        _, frame = evaluate(
+            policy, args.test_episodes, config=env_config, seed=seed, continuous=continuous
         )
-        (out / "test_table.md").write_text(text)
-        print(text.split("## seed")[0])
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"outputs in {out}")
-    return 0
+        frame.insert(0, "seed", seed)
+        frames.append(frame)
+        table = terminal_table_markdown(frame, v_lim_mps=env_config.v_lim_mps)
+        sections.append(f"## seed {seed}\n\n{table}\n")
+    if frames:
+        pooled = pd.concat(frames, ignore_index=True)
+        pooled.to_parquet(out / "test_episodes.parquet", index=False)
+        table = terminal_table_markdown(pooled, v_lim_mps=env_config.v_lim_mps)
+        sections.insert(0, f"## all seeds\n\n{table}\n")
+    text = f"# Test episodes: {args.preset}, {args.test_episodes} per seed\n\n" + "\n".join(
+        sections
+    )
+    (out / "test_table.md").write_text(text)
+    print(text.split("## seed")[0])
 
 
 def _check_same_run(

@@ -18,10 +18,8 @@ import torch
 from mlflow.entities import Metric, Param
 from mlflow.tracking import MlflowClient
 
-from agents.config import DQNConfig
-from agents.dqn import DQNTrainer
-from agents.evaluate import evaluate, greedy_policy
-from agents.qnet import select
+from agents.evaluate import evaluate
+from agents.registry import kind_of
 from lander.config import EnvConfig
 from lander.demo_file import load_demonstrations
 from studies.losses import seed_loss
@@ -36,6 +34,7 @@ class SeedTask:
     """Everything a worker needs; plain data so that it travels to any Ray node."""
 
     study: str
+    preset: str
     trial: int
     seeds: list[int]
     agent: dict[str, Any]
@@ -64,12 +63,11 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
     """Train ``task.seeds`` together, log each seed as an MLflow child run, return losses."""
     t0 = time.perf_counter()
     torch.set_num_threads(task.threads)
-    agent = DQNConfig(**task.agent)
+    kind = kind_of(task.preset)
+    agent = kind.config_from_dict(task.agent)
     env = EnvConfig.from_dict(task.env)
     demos = load_demonstrations(task.demos) if task.demos else None
-    trainer = DQNTrainer(agent, env, task.seeds, task.episodes, demos)
-    trainer.run()
-    result = trainer.result()
+    result = kind.train(agent, env, task.seeds, task.episodes, demos)
     client = MlflowClient(task.tracking_uri)
     out = SeedTaskResult(env_steps=int(result.episodes["steps"].sum()))
     for i, seed in enumerate(task.seeds):
@@ -98,10 +96,11 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
             if task.test_episodes > 0:
                 test_env = env.replace(**task.test_env) if task.test_env else env
                 table, _ = evaluate(
-                    greedy_policy(result.params, i),
+                    result.policies[i],
                     task.test_episodes,
                     config=test_env,
                     seed=seed,
+                    continuous=kind.continuous,
                 )
                 metrics.extend(_table_metrics(table))
         params = [Param("seed", str(seed)), Param("episodes", str(task.episodes))]
@@ -111,7 +110,7 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
                 metrics=metrics[start : start + MLFLOW_BATCH],
                 params=params if start == 0 else [],
             )
-        _log_artifacts(client, run_id, curve, select(result.params, [i]))
+        _log_artifacts(client, run_id, curve, result.weights[i])
         status = "FAILED" if seed in result.diverged else "FINISHED"
         if seed in result.diverged:
             client.set_tag(run_id, "lander.diverged", "true")
@@ -157,12 +156,12 @@ def _table_metrics(table: Any) -> list[Metric]:
     return out
 
 
-def _log_artifacts(client: MlflowClient, run_id: str, curve: Any, params: list[Any]) -> None:
+def _log_artifacts(client: MlflowClient, run_id: str, curve: Any, tensors: dict[str, Any]) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         episodes = Path(tmp) / "episodes.parquet"
         curve.to_parquet(episodes, index=False)
         weights = Path(tmp) / "qnetwork.pt"
-        torch.save({f"p{j}": p[0].contiguous() for j, p in enumerate(params)}, weights)
+        torch.save(tensors, weights)
         client.log_artifact(run_id, str(episodes))
         client.log_artifact(run_id, str(weights))
 

@@ -356,3 +356,29 @@ def test_appendix_a_spec_runs_on_a_tiny_budget(tmp_path):
     client = MlflowClient(summary.tracking_uri)
     seeds = client.search_runs([summary.experiment_id], "tags.`lander.kind` = 'seed'")
     assert len(seeds) == 2 and all("test_mean_xy_position_m" in r.data.metrics for r in seeds)
+
+
+def test_a_one_trial_ppo_sweep(tmp_path):
+    spec = parse_spec(
+        {
+            "name": "ppo-one",
+            "kind": "tpe",
+            "seeds": 2,
+            "episodes": 2,
+            "test_episodes": 2,
+            "loss": "area",
+            "n_trials": 1,
+            "agent": {"preset": "ppo-default"},
+            "search_space_fn": "sample_ppo_params",
+            "bootstrap": {"n_resamples": 500},
+            "parallel": {"trials_in_flight": 1, "seeds_per_task": 2},
+        }
+    )
+    summary = run_sweep(spec, SweepOptions(root=tmp_path))
+    assert summary.finished == 1 and summary.best_value is not None
+    assert {"learning_rate", "n_steps", "one_minus_gamma"} <= set(summary.best_params)
+    client = MlflowClient(summary.tracking_uri)
+    seeds = client.search_runs([summary.experiment_id], "tags.`lander.kind` = 'seed'")
+    assert len(seeds) == 2
+    history = client.get_metric_history(seeds[0].info.run_id, "episode_return")
+    assert [m.step for m in history] == [1, 2]

@@ -1,0 +1,122 @@
+"""PPO and SB3's DQN as first-class agents: lander train, determinism, bad input."""
+
+import pandas as pd
+import pytest
+
+from agents.config import AgentConfigError
+from agents.registry import AGENTS, CONTINUOUS_ID, DISCRETE_ID, check_env_id, kind_of
+from agents.sb3_agents import PPOConfig, train_sb3
+from lander.config import make_config
+from studies.cli import main
+from studies.spec import SpecError, parse_spec
+
+SMALL_PPO = PPOConfig(n_steps=128, batch_size=32, n_epochs=2, net_arch=(16, 16))
+
+
+def test_registry_knows_every_preset():
+    assert kind_of("reward-optimised").name == "dqn"
+    assert kind_of("ppo-default").continuous and kind_of("ppo-gaudet").name == "ppo"
+    assert kind_of("sb3-dqn").env_id == DISCRETE_ID
+    assert set(AGENTS) == {"dqn", "ppo", "sb3-dqn"}
+    with pytest.raises(AgentConfigError, match="ppo-default"):
+        kind_of("a2c")
+
+
+def test_wrong_env_id_names_the_right_one():
+    with pytest.raises(AgentConfigError, match=CONTINUOUS_ID):
+        check_env_id("ppo-default", DISCRETE_ID)
+    with pytest.raises(AgentConfigError, match=DISCRETE_ID):
+        check_env_id("reward-optimised", CONTINUOUS_ID)
+
+
+def test_ppo_is_deterministic_for_a_seed_and_uses_the_shared_curve_format():
+    env = make_config("nominal")
+    a = train_sb3("ppo", SMALL_PPO, env, [3], 3).episodes
+    b = train_sb3("ppo", SMALL_PPO, env, [3], 3).episodes
+    pd.testing.assert_frame_equal(a, b)
+    dqn_columns = {
+        "seed",
+        "episode",
+        "return",
+        "steps",
+        "epsilon",
+        "mean_loss",
+        "fuel_kg",
+        "xy_position_m",
+        "success",
+        "landed",
+        "truncated",
+    }
+    assert dqn_columns <= set(a.columns) and list(a["episode"]) == [1, 2, 3]
+
+
+@pytest.mark.parametrize("preset", ["ppo-default", "sb3-dqn"])
+def test_lander_train_smoke(preset, tmp_path):
+    out = tmp_path / preset
+    agent = (
+        ["--agent", "n_steps=128", "--agent", "batch_size=32"]
+        if preset.startswith("ppo")
+        else ["--agent", "batch_size=16", "--agent", "hidden=[16,16]"]
+    )
+    assert (
+        main(
+            [
+                "train",
+                "--preset",
+                preset,
+                "--episodes",
+                "2",
+                "--seeds",
+                "0-1",
+                "--out",
+                str(out),
+                "--test-episodes",
+                "3",
+                *agent,
+            ]
+        )
+        == 0
+    )
+    episodes = pd.read_parquet(out / "episodes.parquet")
+    assert len(episodes) == 4 and set(episodes.seed) == {0, 1}
+    assert "xy-position (m)" in (out / "test_table.md").read_text()
+    assert (out / "network_seed1.pt").exists()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"n_steps": 1}, "n_steps"),
+        ({"gamma": 1.5}, "gamma"),
+        ({"batch_size": 4096}, "batch_size"),
+        ({"learning_rate": -1.0}, "learning_rate"),
+        ({"activation": "gelu"}, "activation"),
+    ],
+)
+def test_sb3_hyperparameters_are_checked_at_spec_validation(overrides, match):
+    spec = {
+        "name": "p",
+        "kind": "tpe",
+        "episodes": 3,
+        "n_trials": 1,
+        "agent": {"preset": "ppo-default", "overrides": overrides},
+        "search_space_fn": "sample_ppo_params",
+    }
+    with pytest.raises(SpecError, match=match):
+        parse_spec(spec, "ppo.toml")
+
+
+def test_spec_env_id_must_fit_the_agent():
+    spec = {
+        "name": "p",
+        "kind": "tpe",
+        "episodes": 3,
+        "n_trials": 1,
+        "agent": {"preset": "ppo-default"},
+        "env": {"id": DISCRETE_ID},
+        "search_space_fn": "sample_ppo_params",
+    }
+    with pytest.raises(SpecError, match=r"env\.id"):
+        parse_spec(spec)
+    with pytest.raises(SpecError, match="search_space_fn"):
+        parse_spec({**spec, "env": {}, "search_space_fn": "sample_sac_params"})
