@@ -41,6 +41,9 @@ bench: install
 	$(BIN)/python benchmarks/dqn_throughput.py
 	$(BIN)/python benchmarks/sweep_overhead.py
 	$(BIN)/python benchmarks/guidance.py
+	$(BIN)/python benchmarks/eqlm_update.py
+	$(BIN)/python benchmarks/weight_change.py
+	$(BIN)/python benchmarks/dqn_vs_ppo.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

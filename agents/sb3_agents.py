@@ -105,6 +105,20 @@ class SB3DQNConfig:
         ):
             raise AgentConfigError(f"invalid SB3 DQN hyperparameters: {self}")
 
+    @classmethod
+    def from_dqn(cls, c: Any, eps_fraction: float = 0.5) -> SB3DQNConfig:
+        """The mapping of one of our DQN configs onto SB3's (README: what cannot map)."""
+        return cls(
+            hidden=c.hidden,
+            lr=c.lr,
+            target_sync_steps=c.target_sync_steps,
+            eps_start=c.eps_start,
+            eps_fraction=eps_fraction,
+            gamma=c.gamma,
+            batch_size=c.batch_size,
+            replay_capacity=c.replay_capacity,
+        )
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

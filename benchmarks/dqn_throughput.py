@@ -16,7 +16,7 @@ from _common import machine, parser, write_json
 
 from agents.config import PRESET_ENVIRONMENTS, get_preset
 from agents.dqn import DQNTrainer
-from lander import PoweredDescentEnv
+from agents.sb3_agents import SB3DQNConfig, make_model
 from lander.config import make_config
 
 PRESET = "reward-optimised"
@@ -38,34 +38,10 @@ def ours(k: int, steps: int, repeats: int) -> float:
 
 
 def sb3(steps: int, repeats: int) -> float:
-    from stable_baselines3 import DQN
-
-    c = get_preset(PRESET)
+    """SB3's DQN with the same hyperparameters (agents.sb3_agents.SB3DQNConfig.from_dqn)."""
     scenario, overrides = PRESET_ENVIRONMENTS[PRESET]
-    env = PoweredDescentEnv(scenario=scenario, **overrides)
-    model = DQN(
-        "MlpPolicy",
-        env,
-        learning_rate=c.lr,
-        buffer_size=c.replay_capacity,
-        learning_starts=c.batch_size,
-        batch_size=c.batch_size,
-        gamma=c.gamma,
-        train_freq=1,
-        gradient_steps=1,
-        target_update_interval=c.target_sync_steps,
-        exploration_initial_eps=c.eps_start,
-        exploration_final_eps=0.0,
-        policy_kwargs={
-            "net_arch": list(c.hidden),
-            "activation_fn": torch.nn.Tanh,
-            "optimizer_class": torch.optim.RMSprop,
-            "optimizer_kwargs": {"alpha": c.rms_alpha, "eps": c.rms_eps},
-        },
-        seed=0,
-        device="cpu",
-        verbose=0,
-    )
+    config = SB3DQNConfig.from_dqn(get_preset(PRESET))
+    model = make_model("dqn", config, make_config(scenario, **overrides), seed=0)
     model.learn(total_timesteps=200)
     rates = []
     for _ in range(repeats):

@@ -31,3 +31,18 @@ def synthetic_demos(config: EnvConfig, n_steps: int = 300, seed: int = 0) -> Dem
 def demo_file(tmp_path):
     config = make_config("nominal")
     return save_demonstrations(tmp_path / "demos.npz", synthetic_demos(config), config)
+
+
+def slow_descent_env() -> EnvConfig:
+    """Episodes that start 25 m up, sinking slowly, with a 10 m hand-over: with half
+    thrust every episode reaches the 10 m band at about 5 m/s, slow enough for 12 kN to
+    stop (6.8 m/s would not be)."""
+    return make_config(
+        "disturbed",
+        handover_altitude_m=10.0,
+        init_distribution="normal",
+        init_position_mean_m=(2.0, 1.0, 25.0),
+        init_position_std_m=0.5,
+        init_velocity_mean_mps=(0.0, 0.0, -2.0),
+        init_velocity_std_mps=0.2,
+    )

@@ -15,7 +15,7 @@ from agents.eqlm import (
 from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, agent_test_tables, run_online
 from lander.config import make_config
 
-from .conftest import synthetic_demos
+from .conftest import slow_descent_env, synthetic_demos
 from .test_dqn import SMALL
 
 
@@ -186,15 +186,7 @@ def test_inplace_update_equals_the_copying_one_and_isolates_nan():
 
 def test_online_test_episodes_with_the_terminal_descent():
     agents, _ = _agents()
-    env = make_config(
-        "disturbed",
-        handover_altitude_m=10.0,
-        init_distribution="normal",
-        init_position_mean_m=(2.0, 1.0, 25.0),
-        init_position_std_m=0.5,
-        init_velocity_mean_mps=(0.0, 0.0, -2.0),
-        init_velocity_std_mps=0.2,
-    )
+    env = slow_descent_env()
     frame = run_online(agents, env, 1, env_seeds=[1, 2], terminal_descent=True)
     assert frame["landed"].all() and frame["guidance_status"].notna().all()
     tables = agent_test_tables(frame)

@@ -11,6 +11,7 @@ from agents.evaluate import evaluate, greedy_policy
 from lander.config import make_config
 from studies.cli import main
 
+from .conftest import slow_descent_env
 from .test_dqn import SMALL
 
 
@@ -84,17 +85,7 @@ def test_reward_optimised_learns_within_300_episodes():
 
 
 def test_evaluation_with_the_terminal_descent():
-    # Start 25 m up, sinking slowly, with half thrust: every episode reaches the 10 m band
-    # at about 5 m/s, slow enough for 12 kN to stop it (6.8 m/s would not be).
-    env = make_config(
-        "disturbed",
-        handover_altitude_m=10.0,
-        init_distribution="normal",
-        init_position_mean_m=(2.0, 1.0, 25.0),
-        init_position_std_m=0.5,
-        init_velocity_mean_mps=(0.0, 0.0, -2.0),
-        init_velocity_std_mps=0.2,
-    )
+    env = slow_descent_env()
     half_thrust = lambda obs: np.full(obs.shape[0], 13)  # noqa: E731
     _, frame = evaluate(half_thrust, 4, config=env, seed=1, terminal_descent=True)
     assert (frame["guidance_status"] == "optimal").all()
