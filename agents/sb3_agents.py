@@ -42,6 +42,11 @@ class PPOConfig:
     net_arch: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
     log_std_init: float = 0.0
+    n_envs: int = 1
+    """Environments per seed."""
+    vec_env: str = "sb3"
+    """``sb3``: SB3's DummyVecEnv of single envs; ``lander``: our numpy vector env
+    (``agents.sb3_vec.LanderVecEnv``); see benchmarks/ppo_vec_env.py."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
@@ -62,6 +67,8 @@ class PPOConfig:
             ("max_grad_norm", self.max_grad_norm > 0, "> 0"),
             ("net_arch", len(self.net_arch) >= 1 and min(self.net_arch) > 0, "sizes > 0"),
             ("activation", self.activation in ("tanh", "relu"), "'tanh' or 'relu'"),
+            ("n_envs", self.n_envs >= 1, "an integer >= 1"),
+            ("vec_env", self.vec_env in ("sb3", "lander"), "'sb3' or 'lander'"),
         ]
         for name, ok, allowed in checks:
             if not ok:
@@ -240,6 +247,21 @@ def make_model(kind: str, config: Any, env_config: EnvConfig, seed: int) -> Any:
             "optimizer_kwargs": {"alpha": 0.9, "eps": 1e-7},
         },
     )
+
+
+def _vec_env(c: PPOConfig, env_config: EnvConfig, seed: int) -> Any:
+    seeds = [seed * 1000 + i for i in range(c.n_envs)]
+    if c.vec_env == "lander":
+        from agents.sb3_vec import LanderVecEnv
+
+        return LanderVecEnv(env_config, seeds)
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    vec = DummyVecEnv(
+        [lambda: PoweredDescentEnv(config=env_config, continuous=True) for _ in seeds]
+    )
+    vec.seed(seeds[0])
+    return vec
 
 
 @dataclass

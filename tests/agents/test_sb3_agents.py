@@ -120,3 +120,16 @@ def test_spec_env_id_must_fit_the_agent():
         parse_spec(spec)
     with pytest.raises(SpecError, match="search_space_fn"):
         parse_spec({**spec, "env": {}, "search_space_fn": "sample_sac_params"})
+
+
+def test_ppo_on_our_vector_env():
+    from agents.sb3_vec import LanderVecEnv
+
+    config = SMALL_PPO.replace(n_envs=4, vec_env="lander")
+    result = train_sb3("ppo", config, make_config("nominal"), [1], 6)
+    assert len(result.episodes) == 6 and result.episodes["landed"].any()
+    vec = LanderVecEnv(make_config("nominal"), [0, 1])
+    obs = vec.reset()
+    assert obs.shape == (2, 5)
+    with pytest.raises(AgentConfigError, match="vec_env"):
+        SMALL_PPO.replace(vec_env="ray")
