@@ -1,0 +1,1 @@
+"""Plots and reports that read stored results (MLflow, Optuna, files) only."""

@@ -33,10 +33,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_rollout)
 
-    from studies import demos_cmd, sweep_cmd, train_cmd
+    from studies import demos_cmd, report_cmd, sweep_cmd, train_cmd
 
     train_cmd.add_parser(sub)
     demos_cmd.add_parser(sub)
+    report_cmd.add_parsers(sub)
     sweep_cmd.add_parsers(sub)
     return parser
 

@@ -70,6 +70,7 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
     result = kind.train(agent, env, task.seeds, task.episodes, demos)
     client = MlflowClient(task.tracking_uri)
     out = SeedTaskResult(env_steps=int(result.episodes["steps"].sum()))
+    extra: dict[str, dict[str, Any]] = {}
     for i, seed in enumerate(task.seeds):
         curve = result.episodes[result.episodes.seed == seed]
         run = client.create_run(
@@ -95,7 +96,7 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
             metrics.append(Metric("loss", loss, _now(), 0))
             if task.test_episodes > 0:
                 test_env = env.replace(**task.test_env) if task.test_env else env
-                table, _ = evaluate(
+                table, test_frame = evaluate(
                     result.policies[i],
                     task.test_episodes,
                     config=test_env,
@@ -103,6 +104,12 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
                     continuous=kind.continuous,
                 )
                 metrics.extend(_table_metrics(table))
+                extra[run_id] = {
+                    "test_episodes.parquet": test_frame,
+                    "example_trajectory.parquet": example_trajectory(
+                        result.policies[i], test_env, kind.continuous, seed
+                    ),
+                }
         params = [Param("seed", str(seed)), Param("episodes", str(task.episodes))]
         for start in range(0, len(metrics), MLFLOW_BATCH):
             client.log_batch(
@@ -110,7 +117,7 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
                 metrics=metrics[start : start + MLFLOW_BATCH],
                 params=params if start == 0 else [],
             )
-        _log_artifacts(client, run_id, curve, result.weights[i])
+        _log_artifacts(client, run_id, curve, result.weights[i], extra.get(run_id, {}))
         status = "FAILED" if seed in result.diverged else "FINISHED"
         if seed in result.diverged:
             client.set_tag(run_id, "lander.diverged", "true")
@@ -156,8 +163,42 @@ def _table_metrics(table: Any) -> list[Metric]:
     return out
 
 
-def _log_artifacts(client: MlflowClient, run_id: str, curve: Any, tensors: dict[str, Any]) -> None:
+def example_trajectory(policy: Any, config: EnvConfig, continuous: bool, seed: int) -> Any:
+    """One greedy episode's states and commanded thrust, step by step (for the report)."""
+    import numpy as np
+    import pandas as pd
+
+    from lander.env import PoweredDescentEnv
+
+    env = PoweredDescentEnv(config=config, continuous=continuous)
+    obs, info = env.reset(seed=seed)
+    rows = []
+    t = 0.0
+    while True:
+        action = np.asarray(policy(obs[None]))[0]
+        obs, _, terminated, truncated, info = env.step(action if continuous else int(action))
+        t += config.dt_s
+        row = {"t_s": t, "mass_kg": float(info["mass"])}
+        for k, axis in enumerate("xyz"):
+            row[f"r{axis}_m"] = float(info["position"][k])
+            row[f"v{axis}_mps"] = float(info["velocity"][k])
+            row[f"T{axis}_n"] = float(info["thrust"][k])
+        rows.append(row)
+        if terminated or truncated:
+            return pd.DataFrame(rows)
+
+
+def _log_artifacts(
+    client: MlflowClient,
+    run_id: str,
+    curve: Any,
+    tensors: dict[str, Any],
+    frames: dict[str, Any],
+) -> None:
     with tempfile.TemporaryDirectory() as tmp:
+        for name, frame in frames.items():
+            frame.to_parquet(Path(tmp) / name, index=False)
+            client.log_artifact(run_id, str(Path(tmp) / name))
         episodes = Path(tmp) / "episodes.parquet"
         curve.to_parquet(episodes, index=False)
         weights = Path(tmp) / "qnetwork.pt"
