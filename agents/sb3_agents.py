@@ -44,9 +44,10 @@ class PPOConfig:
     log_std_init: float = 0.0
     n_envs: int = 1
     """Environments per seed."""
-    vec_env: str = "sb3"
-    """``sb3``: SB3's DummyVecEnv of single envs; ``lander``: our numpy vector env
-    (``agents.sb3_vec.LanderVecEnv``); see benchmarks/ppo_vec_env.py."""
+    vec_env: str = "lander"
+    """``lander`` (default): our numpy vector env behind SB3's VecEnv
+    (``agents.sb3_vec.LanderVecEnv``), 1.2x SB3's DummyVecEnv for PPO here
+    (benchmarks/ppo_vec_env.py); ``sb3``: SB3's DummyVecEnv of single envs."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
