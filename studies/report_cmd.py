@@ -43,14 +43,21 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         f"optuna-dashboard for study {args.study!r} on http://127.0.0.1:{args.port} "
         f"(storage {storage}); Ctrl-C stops it"
     )
+    # optuna-dashboard's console entry point, run by this interpreter (no __main__).
+    code = (
+        "import sys; from optuna_dashboard._cli import main; "
+        "sys.argv[0] = 'optuna-dashboard'; main()"
+    )
     cmd = [
         sys.executable,
-        "-m",
-        "optuna_dashboard",
+        "-c",
+        code,
         storage,
         "--host",
         "127.0.0.1",
         "--port",
         str(args.port),
+        "--quiet",
     ]
+    sys.stdout.flush()
     return subprocess.call(cmd)

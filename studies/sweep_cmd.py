@@ -157,6 +157,7 @@ def cmd_ui(args: argparse.Namespace) -> int:
         "--port",
         str(args.port),
     ]
+    sys.stdout.flush()  # the URL line before the server's own output
     return subprocess.call(cmd)
 
 

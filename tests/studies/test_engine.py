@@ -382,3 +382,67 @@ def test_a_one_trial_ppo_sweep(tmp_path):
     assert len(seeds) == 2
     history = client.get_metric_history(seeds[0].info.run_id, "episode_return")
     assert [m.step for m in history] == [1, 2]
+
+
+def test_a_one_trial_sb3_dqn_grid(tmp_path):
+    spec = parse_spec(
+        {
+            "name": "sb3-dqn-one",
+            "kind": "grid",
+            "seeds": 2,
+            "episodes": 2,
+            "test_episodes": 2,
+            "loss": "area",
+            "agent": {"preset": "sb3-dqn", "overrides": {"hidden": [16, 16], "batch_size": 16}},
+            "grid": {"lr": [1e-4]},
+            "bootstrap": {"n_resamples": 500},
+            "parallel": {"trials_in_flight": 1, "seeds_per_task": 2},
+        }
+    )
+    summary = run_sweep(spec, SweepOptions(root=tmp_path))
+    assert summary.finished == 1 and summary.best_params == {"lr": 1e-4}
+    client = MlflowClient(summary.tracking_uri)
+    seeds = client.search_runs([summary.experiment_id], "tags.`lander.kind` = 'seed'")
+    assert len(seeds) == 2 and all("test_mean_fuel_kg" in r.data.metrics for r in seeds)
+
+
+def test_lander_dashboard_serves_the_study_on_loopback(tmp_path):
+    import socket
+    import urllib.request
+
+    spec = parse_spec({**TINY, "name": "dash", "n_trials": 1, "test_episodes": 0})
+    summary = run_sweep(spec, SweepOptions(root=tmp_path))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "studies.cli",
+            "dashboard",
+            "dash",
+            "--storage",
+            summary.storage,
+            "--port",
+            str(port),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        assert f"http://127.0.0.1:{port}" in proc.stdout.readline()
+        for _ in range(60):
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies", timeout=2) as r:
+                    assert "dash" in r.read().decode()
+                    break
+            except OSError:
+                time.sleep(1)
+        else:
+            pytest.fail("optuna-dashboard did not come up")
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)
