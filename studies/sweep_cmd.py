@@ -84,6 +84,10 @@ def _bar(total: int) -> Any:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    import tomllib
+
+    if args.spec.is_file() and tomllib.loads(args.spec.read_text()).get("kind") == "eqlm-grid":
+        return _cmd_grid(args)
     spec = load_spec(args.spec)
     options = SweepOptions(
         args.n_trials, args.storage, args.tracking_uri, args.ray_address, args.root
@@ -100,6 +104,29 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"MLflow store:   {summary.tracking_uri} (experiment {summary.experiment_id})")
     print(f"open the MLflow UI:  lander ui --tracking-uri {summary.tracking_uri}")
     print(f"trials table:        lander export {summary.study_name} --storage {summary.storage}")
+    return 0
+
+
+def _cmd_grid(args: argparse.Namespace) -> int:
+    from studies.eqlm_grid import load_grid_spec, run_grid
+
+    spec = load_grid_spec(args.spec)
+    uri = args.tracking_uri or spec.tracking_uri or default_tracking_uri(args.root)
+    bar = tqdm(total=spec.pretrain.runs * spec.inits * spec.seeds, unit="cell", desc="grid")
+
+    def update(done: int, total: int) -> None:
+        bar.update(done - bar.n)
+
+    try:
+        result = run_grid(spec, uri, args.root, args.ray_address, update)
+    finally:
+        bar.close()
+    print(
+        f"\ngrid {spec.name!r}: {result['cells_finished']} cells finished "
+        f"({result['cells_run']} run now), {result['pretrain_runs']} pretraining runs"
+    )
+    print(f"MLflow store: {uri} (experiment {result['experiment_id']})")
+    print(f"Pareto table: lander pareto --experiment {spec.name} --tracking-uri {uri}")
     return 0
 
 
@@ -201,14 +228,23 @@ def runs_frame(experiment: str, tracking_uri: str, filter_string: str | None) ->
     if client.get_experiment_by_name(experiment) is None:
         names = sorted(e.name for e in client.search_experiments())
         raise ValueError(f"no experiment {experiment!r} in {tracking_uri}; available: {names}")
-    base = "tags.`lander.kind` = 'seed'"
-    query = base if not filter_string else f"{base} and {filter_string}"
+    import pandas as pd
+
     mlflow.set_tracking_uri(tracking_uri)
-    runs = mlflow.search_runs(
-        experiment_names=[experiment], filter_string=query, output_format="pandas"
-    )
-    if runs.empty:
-        raise ValueError(f"no seed runs in {experiment!r} match {query!r}")
+    found = []
+    for kind in ("seed", "cell"):  # seed runs of studies, cell runs of EQLM grids
+        base = f"tags.`lander.kind` = '{kind}'"
+        query = base if not filter_string else f"{base} and {filter_string}"
+        frame = mlflow.search_runs(
+            experiment_names=[experiment], filter_string=query, output_format="pandas"
+        )
+        if not frame.empty:
+            found.append(frame)
+    if not found:
+        raise ValueError(
+            f"no seed or cell runs in {experiment!r} match {filter_string or '(no filter)'!r}"
+        )
+    runs = pd.concat(found, ignore_index=True)
     out = runs[["run_id"]].copy()
     for tag in ("trial", "seed", "pretrain", "init"):
         col = f"tags.lander.{tag}"

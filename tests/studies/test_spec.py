@@ -17,11 +17,18 @@ BASE = {
 
 
 def test_every_bundled_spec_is_valid():
+    import tomllib
     from pathlib import Path
+
+    from studies.eqlm_grid import load_grid_spec
 
     specs = sorted(Path(bundled_spec("quickstart.toml")).parent.glob("*.toml"))
     assert len(specs) >= 7
     for path in specs:
+        if tomllib.loads(path.read_text()).get("kind") == "eqlm-grid":
+            grid = load_grid_spec(path)
+            assert grid.pretrain.runs * grid.inits * grid.seeds >= 8
+            continue
         spec = load_spec(path)
         assert spec.total_trials >= 1
 

@@ -1,0 +1,81 @@
+"""The chained EQLM grid end to end (reduced 2 x 2 x 2) through Ray and MLflow."""
+
+import mlflow
+import pytest
+import ray
+from mlflow.tracking import MlflowClient
+
+from studies.cli import main
+from studies.eqlm_grid import load_grid_spec, parse_grid_spec, run_grid
+from studies.spec import SpecError
+from studies.sweep_cmd import bundled_spec
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():
+    ray.init(
+        address="local",
+        include_dashboard=False,
+        num_cpus=2,
+        log_to_driver=False,
+        _node_ip_address="127.0.0.1",
+    )
+    yield
+    ray.shutdown()
+
+
+def test_reduced_grid_records_every_run_and_resumes_without_duplicates(tmp_path):
+    spec = load_grid_spec(bundled_spec("eqlm-grid-reduced.toml"))
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    result = run_grid(spec, uri, tmp_path)
+    assert result["cells_finished"] == 8 and result["pretrain_runs"] == 2
+    client = MlflowClient(uri)
+    eid = result["experiment_id"]
+    mlflow.set_tracking_uri(uri)
+    grid = mlflow.search_runs(experiment_ids=[eid], filter_string="tags.`lander.kind` = 'cell'")
+    assert len(grid) == 8  # one search gives the whole grid as a DataFrame
+    assert {
+        "metrics.test_mean_xy_position_m",
+        "metrics.test_max_fuel_kg",
+        "metrics.test_success_rate",
+        "metrics.test_glideslope_rate",
+    } <= set(grid.columns)
+    cells = {
+        (r["tags.lander.pretrain"], r["tags.lander.init"], r["tags.lander.seed"])
+        for _, r in grid.iterrows()
+    }
+    assert len(cells) == 8
+    inits = client.search_runs([eid], "tags.`lander.kind` = 'init'")
+    pretrains = client.search_runs([eid], "tags.`lander.kind` = 'pretrain'")
+    assert len(inits) == 4 and len(pretrains) == 2
+    init_ids = {r.info.run_id for r in inits}
+    assert set(grid["tags.mlflow.parentRunId"]) <= init_ids
+    assert {r.data.tags["mlflow.parentRunId"] for r in inits} == {r.info.run_id for r in pretrains}
+    assert all(
+        "pretrained.pt" in {a.path for a in client.list_artifacts(r.info.run_id)} for r in pretrains
+    )
+    # Interrupt: three cells lost; the rerun finishes exactly those, nothing twice.
+    for run_id in grid["run_id"][:3]:
+        client.delete_run(run_id)
+    again = run_grid(spec, uri, tmp_path)
+    assert again["cells_run"] == 3 and again["cells_finished"] == 8
+    after = mlflow.search_runs(experiment_ids=[eid], filter_string="tags.`lander.kind` = 'cell'")
+    keys = [
+        (r["tags.lander.pretrain"], r["tags.lander.init"], r["tags.lander.seed"])
+        for _, r in after.iterrows()
+    ]
+    assert len(keys) == len(set(keys)) == 8
+    assert len(client.search_runs([eid], "tags.`lander.kind` = 'pretrain'")) == 2
+    # The Pareto table of the grid, in the form of Table 6.2.
+    out = tmp_path / "front.md"
+    assert (
+        main(["pareto", "--experiment", spec.name, "--tracking-uri", uri, "--out", str(out)]) == 0
+    )
+    assert "Pre. Run" in out.read_text() and "Init. Run" in out.read_text()
+
+
+def test_grid_spec_errors():
+    with pytest.raises(SpecError, match=r"pretrain\.preset"):
+        parse_grid_spec({"name": "g", "kind": "eqlm-grid", "pretrain": {"preset": "ppo-default"}})
+    with pytest.raises(SpecError, match="inits"):
+        parse_grid_spec({"name": "g", "kind": "eqlm-grid", "inits": 0})
