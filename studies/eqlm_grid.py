@@ -145,29 +145,28 @@ def pretrain_task(
     return ids
 
 
-def cells_task(
-    spec: dict[str, Any],
+def build_agents(
+    g: GridSpec,
+    client: MlflowClient,
     pretrain: int,
     pretrain_run_id: str,
-    cells: list[tuple[int, int, str]],
-    tracking_uri: str,
-    experiment_id: str,
-) -> int:
-    """Run the EQLM cells (init, seed, init_run_id) of one pretraining run as one batch."""
+    cells: list[tuple[int, int]],
+    env_overrides: dict[str, Any] | None = None,
+) -> tuple[Any, Any]:
+    """EQLM agents for (init, seed) cells of one stored pretraining run, and their env."""
     import torch
 
-    from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, run_online
+    from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory
     from agents.weight_change import random_memory
     from lander.config import EnvConfig
 
-    g = GridSpec.model_validate(spec)
-    torch.set_num_threads(g.threads_per_task)
-    client = MlflowClient(tracking_uri)
     with tempfile.TemporaryDirectory() as tmp:
         state = torch.load(
             client.download_artifacts(pretrain_run_id, "pretrained.pt", tmp), weights_only=True
         )
     env = EnvConfig.from_dict(state["env"])
+    if env_overrides:
+        env = env.replace(**env_overrides)
     rep = state["replay"]
     agent_mem = Memory(
         rep["obs"].numpy(),
@@ -205,9 +204,29 @@ def cells_task(
         agent_mem,
         rand_mem,
         demo_mem,
-        init_seeds=[pretrain * 1000 + i for i, _, _ in cells],
-        update_seeds=[pretrain * 1_000_000 + i * 1000 + s for i, s, _ in cells],
+        init_seeds=[pretrain * 1000 + i for i, _ in cells],
+        update_seeds=[pretrain * 1_000_000 + i * 1000 + s for i, s in cells],
     )
+    return agents, env
+
+
+def cells_task(
+    spec: dict[str, Any],
+    pretrain: int,
+    pretrain_run_id: str,
+    cells: list[tuple[int, int, str]],
+    tracking_uri: str,
+    experiment_id: str,
+) -> int:
+    """Run the EQLM cells (init, seed, init_run_id) of one pretraining run as one batch."""
+    import torch
+
+    from agents.eqlm_agent import run_online
+
+    g = GridSpec.model_validate(spec)
+    torch.set_num_threads(g.threads_per_task)
+    client = MlflowClient(tracking_uri)
+    agents, env = build_agents(g, client, pretrain, pretrain_run_id, [(i, s) for i, s, _ in cells])
     env_seeds = [pretrain * 1_000_000 + i * 1000 + s for i, s, _ in cells]
     run_online(agents, env, g.eqlm_episodes, env_seeds)
     test = run_online(agents, env, g.test_episodes, [x + 500_000_000 for x in env_seeds])
@@ -238,7 +257,7 @@ def cells_task(
         if failed:
             client.set_tag(run.info.run_id, "lander.fail_reason", agents.failed[agent])
         client.set_terminated(run.info.run_id, "FAILED" if failed else "FINISHED")
-    return n
+    return len(cells)
 
 
 # ----------------------------------------------------------------------- driver
@@ -258,8 +277,14 @@ def run_grid(
     root: Path,
     ray_address: str | None = None,
     progress: Any = None,
+    refine: tuple[int, int] | None = None,
+    extra_seeds: int = 32,
 ) -> dict[str, Any]:
-    """Run (or finish) the grid; returns counts and where the runs are."""
+    """Run (or finish) the grid; returns counts and where the runs are.
+
+    With ``refine=(pretrain, init)``, also run ``extra_seeds`` more update seeds for that
+    pair (seeds S .. S + extra_seeds - 1, Table 6.3); rerunning skips them like any cell.
+    """
     import ray
 
     from studies.engine import ensure_ray, open_tracking
@@ -320,12 +345,24 @@ def run_grid(
     }
     remote_cells = ray.remote(num_cpus=spec.threads_per_task, max_retries=0)(cells_task)
     refs = []
+    wanted = {
+        (p, i, s)
+        for p in range(spec.pretrain.runs)
+        for i in range(spec.inits)
+        for s in range(spec.seeds)
+    }
+    if refine is not None:
+        if refine not in init_ids:
+            raise StudyError(
+                f"refine = {refine}: no such (pretrain, init) pair; pretrain in "
+                f"0..{spec.pretrain.runs - 1}, init in 0..{spec.inits - 1}"
+            )
+        wanted |= {(*refine, s) for s in range(spec.seeds, spec.seeds + extra_seeds)}
     for p in range(spec.pretrain.runs):
         todo = [
             (i, s, init_ids[(p, i)])
-            for i in range(spec.inits)
-            for s in range(spec.seeds)
-            if (p, i, s) not in done
+            for (pp, i, s) in sorted(wanted)
+            if pp == p and (p, i, s) not in done
         ]
         for start in range(0, len(todo), spec.cells_per_task):
             refs.append(
@@ -343,7 +380,7 @@ def run_grid(
         ready, refs = ray.wait(refs, num_returns=1)
         ran += int(ray.get(ready[0]))
         if progress is not None:
-            progress(len(done) + ran, spec.pretrain.runs * spec.inits * spec.seeds)
+            progress(len(done & wanted) + ran, len(wanted))
     total = len(_finished(client, eid, "cell"))
     return {
         "experiment_id": eid,

@@ -117,8 +117,22 @@ def _cmd_grid(args: argparse.Namespace) -> int:
     def update(done: int, total: int) -> None:
         bar.update(done - bar.n)
 
+    refine: tuple[int, int] | None = None
+    if args.refine:
+        parts = args.refine.split(",")
+        if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+            raise ValueError(f"--refine {args.refine!r}: expected PRETRAIN,INIT, e.g. 3,5")
+        refine = (int(parts[0]), int(parts[1]))
     try:
-        result = run_grid(spec, uri, args.root, args.ray_address, update)
+        result = run_grid(
+            spec,
+            uri,
+            args.root,
+            args.ray_address,
+            update,
+            refine=refine,
+            extra_seeds=args.extra_seeds,
+        )
     finally:
         bar.close()
     print(

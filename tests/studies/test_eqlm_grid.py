@@ -79,3 +79,22 @@ def test_grid_spec_errors():
         parse_grid_spec({"name": "g", "kind": "eqlm-grid", "pretrain": {"preset": "ppo-default"}})
     with pytest.raises(SpecError, match="inits"):
         parse_grid_spec({"name": "g", "kind": "eqlm-grid", "inits": 0})
+
+
+def test_refine_runs_more_seeds_for_one_pair(tmp_path):
+    spec = load_grid_spec(bundled_spec("eqlm-grid-reduced.toml"))
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    run_grid(spec, uri, tmp_path)
+    refined = run_grid(spec, uri, tmp_path, refine=(1, 0), extra_seeds=3)
+    assert refined["cells_run"] == 3 and refined["cells_finished"] == 11
+    mlflow.set_tracking_uri(uri)
+    pair = mlflow.search_runs(
+        experiment_ids=[refined["experiment_id"]],
+        filter_string="tags.`lander.kind` = 'cell' and tags.`lander.pretrain` = '1' "
+        "and tags.`lander.init` = '0'")
+    assert sorted(pair["tags.lander.seed"].astype(int)) == [0, 1, 2, 3, 4]
+    assert run_grid(spec, uri, tmp_path, refine=(1, 0), extra_seeds=3)["cells_run"] == 0
+    from studies.errors import StudyError
+
+    with pytest.raises(StudyError, match="refine"):
+        run_grid(spec, uri, tmp_path, refine=(7, 0))
