@@ -47,6 +47,19 @@ def add_parsers(sub: Any) -> None:
 
     add_pareto_parser(sub)
 
+    c = sub.add_parser("changed-env", help="online EQLM in the changed environment (§6.3.4)")
+    c.add_argument("spec", type=Path, help="the eqlm-grid spec whose runs to use")
+    c.add_argument("--pretrain", type=int, required=True)
+    c.add_argument("--init", type=int, required=True)
+    c.add_argument("--max-exponent", type=int, default=8, help="N_ep = 2^1 .. 2^max")
+    c.add_argument("--seeds", type=int, default=10)
+    c.add_argument("--test-episodes", type=int, default=500)
+    c.add_argument("--terminal-descent", action="store_true")
+    c.add_argument("--tracking-uri", default=None)
+    c.add_argument("--root", type=Path, default=Path("runs"))
+    c.add_argument("--out", type=Path, required=True)
+    c.set_defaults(func=cmd_changed_env)
+
     u = sub.add_parser("ui", help="open the MLflow UI on the project's store (127.0.0.1)")
     u.add_argument("--tracking-uri", default=None)
     u.add_argument("--port", type=int, default=5000)
@@ -294,4 +307,30 @@ def cmd_pareto(args: argparse.Namespace) -> int:
     if args.plot is not None:
         plot_front(frame, front, objectives, args.plot)
         print(f"wrote {args.plot}")
+    return 0
+
+
+def cmd_changed_env(args: argparse.Namespace) -> int:
+    from studies.changed_env import changed_env_study, plot_figure_6_7, table_6_7
+    from studies.eqlm_grid import load_grid_spec
+
+    grid = load_grid_spec(args.spec)
+    uri = args.tracking_uri or grid.tracking_uri or default_tracking_uri(args.root)
+    frame = changed_env_study(
+        grid,
+        uri,
+        args.pretrain,
+        args.init,
+        range(1, args.max_exponent + 1),
+        args.seeds,
+        args.test_episodes,
+        args.terminal_descent,
+    )
+    args.out.mkdir(parents=True, exist_ok=True)
+    frame.to_csv(args.out / "changed_env.csv", index=False)
+    plot_figure_6_7(frame, args.out / "figure_6_7.png")
+    table = table_6_7(frame)
+    (args.out / "table_6_7.md").write_text(table.to_markdown(index=False, floatfmt=".3f"))
+    print(table.to_markdown(index=False, floatfmt=".3f"))
+    print(f"wrote {args.out}/changed_env.csv, figure_6_7.png and table_6_7.md")
     return 0

@@ -91,10 +91,49 @@ def test_refine_runs_more_seeds_for_one_pair(tmp_path):
     pair = mlflow.search_runs(
         experiment_ids=[refined["experiment_id"]],
         filter_string="tags.`lander.kind` = 'cell' and tags.`lander.pretrain` = '1' "
-        "and tags.`lander.init` = '0'")
+        "and tags.`lander.init` = '0'",
+    )
     assert sorted(pair["tags.lander.seed"].astype(int)) == [0, 1, 2, 3, 4]
     assert run_grid(spec, uri, tmp_path, refine=(1, 0), extra_seeds=3)["cells_run"] == 0
     from studies.errors import StudyError
 
     with pytest.raises(StudyError, match="refine"):
         run_grid(spec, uri, tmp_path, refine=(7, 0))
+
+
+def test_changed_environment_study_on_tiny_budgets(tmp_path):
+    spec = load_grid_spec(bundled_spec("eqlm-grid-reduced.toml"))
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    run_grid(spec, uri, tmp_path)
+    out = tmp_path / "changed"
+    assert (
+        main(
+            [
+                "changed-env",
+                str(bundled_spec("eqlm-grid-reduced.toml")),
+                "--pretrain",
+                "0",
+                "--init",
+                "1",
+                "--max-exponent",
+                "2",
+                "--seeds",
+                "2",
+                "--test-episodes",
+                "2",
+                "--terminal-descent",
+                "--tracking-uri",
+                uri,
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    import pandas as pd
+
+    frame = pd.read_csv(out / "changed_env.csv")
+    assert set(frame["mode"]) == {"offline", "online", "open_loop"}
+    assert sorted(frame[frame["mode"] == "online"]["n_ep"].unique()) == [2, 4]
+    assert (out / "figure_6_7.png").stat().st_size > 2000
+    assert "open_loop" in (out / "table_6_7.md").read_text()
