@@ -60,7 +60,8 @@ class GridSpec(_M):
     seeds: int = Field(8, ge=1)
     eqlm_episodes: int = Field(500, ge=1)
     test_episodes: int = Field(500, ge=1)
-    cells_per_task: int = Field(64, ge=1)
+    cells_per_task: int = Field(8, ge=1)
+    """Agents per Ray task; 8 ran fastest per agent here (benchmarks/grid_throughput.py)."""
     threads_per_task: int = Field(1, ge=1)
     tracking_uri: str | None = None
 

@@ -1,0 +1,94 @@
+"""EQLM grid throughput: agent-steps per second for cells batched B = 1, 8, 64 per process.
+
+    python benchmarks/grid_throughput.py [--quick] [--json FILE]
+
+Cells are Algorithm 3 agents on the Table 6.1 network (300-200-300, raw state, 27
+actions; Glorot-initialised: the timing does not depend on the weights), in the disturbed
+scenario, updating every 4 steps with k = 40. The projection of the full 512-cell grid
+(500 + 500 episodes per cell) uses the best of those rates on both cores and the mean
+episode length measured in the same run.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+from _common import machine, parser, write_json
+
+from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory
+from agents.qnet import init_params
+from agents.weight_change import random_memory
+from lander.config import make_config
+from lander.vector import PoweredDescentVectorEnv
+
+
+def agents_for(batch: int, memory: Memory) -> EQLMAgents:
+    rngs = [np.random.default_rng([7, i]) for i in range(batch)]
+    params = init_params([7, 300, 200, 300, 27], rngs)
+    target = [p.clone() for p in params]
+    config = EQLMConfig(n_init=300)
+    return EQLMAgents.from_pretrained(
+        params,
+        target,
+        config,
+        memory,
+        memory,
+        memory,
+        init_seeds=list(range(batch)),
+        update_seeds=list(range(batch)),
+    )
+
+
+def rate(batch: int, steps: int, memory: Memory) -> tuple[float, float]:
+    """(agent-steps/s, mean episode length) over ``steps`` batched steps."""
+    env_config = make_config("disturbed", observation="raw")
+    agents = agents_for(batch, memory)
+    env = PoweredDescentVectorEnv(batch, config=env_config)
+    obs, _ = env.reset(seed=list(range(batch)))
+    buffer, lengths = [], []
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        q = agents.q_values(obs[:, None, :])[:, 0]
+        actions = q.argmax(axis=1)
+        nxt, r, term, _, info = env.step(actions)
+        buffer.append((obs, actions, r, info["final_obs"], term.astype(np.float64)))
+        obs = nxt
+        if len(buffer) == agents.config.n_step:
+            agents.update(tuple(np.stack([b[j] for b in buffer], axis=1) for j in range(5)))
+            buffer = []
+        lengths.extend(
+            info["terminal"]["episode_steps"][info["_terminal"]].tolist()
+            if info["_terminal"].any()
+            else []
+        )
+    elapsed = time.perf_counter() - t0
+    return batch * steps / elapsed, float(np.mean(lengths)) if lengths else 500.0
+
+
+def main() -> None:
+    args = parser(__doc__.splitlines()[0]).parse_args()
+    torch.set_num_threads(1)
+    memory = random_memory(3000, seed=0)
+    steps = 200 if args.quick else 1000
+    results: dict[str, object] = {"machine": machine(), "steps": steps}
+    lengths = []
+    for batch in (1, 8, 64):
+        r, length = rate(batch, steps, memory)
+        results[f"agent_steps_per_s_b{batch}"] = r
+        lengths.append(length)
+    mean_len = float(np.mean([x for x in lengths if x < 500] or [500.0]))
+    total_steps = 512 * (500 + 500) * mean_len
+    results["mean_episode_steps"] = mean_len
+    best = max((1, 8, 64), key=lambda b: results[f"agent_steps_per_s_b{b}"])  # type: ignore[arg-type,return-value]
+    results["best_batch"] = best
+    # Two processes (one per core) at the best batch size.
+    results["projected_grid_hours"] = (
+        total_steps / (2 * results[f"agent_steps_per_s_b{best}"]) / 3600  # type: ignore[operator]
+    )
+    write_json(args.json, results)
+
+
+if __name__ == "__main__":
+    main()
