@@ -31,6 +31,16 @@ def median_rate(fn: Callable[[], int], repeats: int) -> float:
     return statistics.median(rates)
 
 
+def median_learn_rate(model: Any, steps: int, repeats: int) -> float:
+    """Median env steps/s of ``repeats`` further ``model.learn(steps)`` calls (SB3)."""
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=steps, reset_num_timesteps=False)
+        rates.append(steps / (time.perf_counter() - t0))
+    return statistics.median(rates)
+
+
 def machine() -> dict[str, Any]:
     return {
         "python": platform.python_version(),

@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 
 import torch
-from _common import machine, parser, write_json
+from _common import machine, median_learn_rate, parser, write_json
 
 from agents.config import PRESET_ENVIRONMENTS, get_preset
 from agents.dqn import DQNTrainer
@@ -43,12 +43,7 @@ def sb3(steps: int, repeats: int) -> float:
     config = SB3DQNConfig.from_dqn(get_preset(PRESET))
     model = make_model("dqn", config, make_config(scenario, **overrides), seed=0)
     model.learn(total_timesteps=200)
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        model.learn(total_timesteps=steps, reset_num_timesteps=False)
-        rates.append(steps / (time.perf_counter() - t0))
-    return sorted(rates)[len(rates) // 2]
+    return median_learn_rate(model, steps, repeats)
 
 
 def main() -> None:

@@ -8,10 +8,8 @@ one torch thread; env steps per second for B = 1 and B = 8 environments per seed
 
 from __future__ import annotations
 
-import time
-
 import torch
-from _common import machine, parser, write_json
+from _common import machine, median_learn_rate, parser, write_json
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -23,12 +21,7 @@ from lander.config import make_config
 def rate(vec: object, steps: int, repeats: int) -> float:
     model = PPO("MlpPolicy", vec, n_steps=512, batch_size=64, seed=0, device="cpu", verbose=0)
     model.learn(total_timesteps=512 * vec.num_envs)  # type: ignore[attr-defined]
-    rates = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        model.learn(total_timesteps=steps, reset_num_timesteps=False)
-        rates.append(steps / (time.perf_counter() - t0))
-    return sorted(rates)[len(rates) // 2]
+    return median_learn_rate(model, steps, repeats)
 
 
 def main() -> None:

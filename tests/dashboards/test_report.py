@@ -7,7 +7,6 @@ import subprocess
 from pathlib import Path
 
 import pytest
-import ray
 
 from dashboards.report import build_report
 from studies.cli import main
@@ -44,15 +43,8 @@ def chromium() -> str:
 
 
 @pytest.fixture(scope="module")
-def tiny_study(tmp_path_factory):
+def tiny_study(tmp_path_factory, local_ray):
     root = tmp_path_factory.mktemp("study")
-    ray.init(
-        address="local",
-        include_dashboard=False,
-        num_cpus=2,
-        log_to_driver=False,
-        _node_ip_address="127.0.0.1",
-    )
     spec = parse_spec(
         {
             "name": "report-tiny",
@@ -72,9 +64,7 @@ def tiny_study(tmp_path_factory):
             "parallel": {"trials_in_flight": 2, "seeds_per_task": 2},
         }
     )
-    summary = run_sweep(spec, SweepOptions(root=root))
-    yield summary
-    ray.shutdown()
+    return run_sweep(spec, SweepOptions(root=root))
 
 
 def test_report_sections_and_figures(tiny_study, tmp_path):

@@ -43,16 +43,8 @@ TINY = {
 
 
 @pytest.fixture(scope="module", autouse=True)
-def local_ray():
-    ray.init(
-        address="local",
-        include_dashboard=False,
-        num_cpus=2,
-        log_to_driver=False,
-        _node_ip_address="127.0.0.1",
-    )
+def _ray(local_ray):
     yield
-    ray.shutdown()
 
 
 def _children(client, experiment_id, parent):

@@ -2,7 +2,6 @@
 
 import mlflow
 import pytest
-import ray
 from mlflow.tracking import MlflowClient
 
 from studies.cli import main
@@ -12,16 +11,8 @@ from studies.sweep_cmd import bundled_spec
 
 
 @pytest.fixture(scope="module", autouse=True)
-def local_ray():
-    ray.init(
-        address="local",
-        include_dashboard=False,
-        num_cpus=2,
-        log_to_driver=False,
-        _node_ip_address="127.0.0.1",
-    )
+def _ray(local_ray):
     yield
-    ray.shutdown()
 
 
 def test_reduced_grid_records_every_run_and_resumes_without_duplicates(tmp_path):
