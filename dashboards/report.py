@@ -97,14 +97,17 @@ def build_report(
         raise ValueError(f"no experiment {experiment!r} in {tracking_uri}; available: {names}")
     eid = str(exp.experiment_id)
     trials = _runs(client, eid, "trial")
-    seeds = _runs(client, eid, "seed")
+    seeds = _runs(client, eid, "seed") + _runs(client, eid, "cell")  # studies, EQLM grids
     if not seeds:
-        raise ValueError(f"experiment {experiment!r} has no seed runs to report")
+        raise ValueError(f"experiment {experiment!r} has no seed or cell runs to report")
     out.mkdir(parents=True, exist_ok=True)
     report = Report(out)
     by_trial: dict[str, list[Any]] = {}
     for run in seeds:
-        by_trial.setdefault(run.data.tags.get("lander.trial", "?"), []).append(run)
+        tags = run.data.tags
+        # A grid cell's configuration is its (pretrain, init) pair.
+        key = tags.get("lander.trial") or f"{tags.get('lander.pretrain')}/{tags.get('lander.init')}"
+        by_trial.setdefault(key, []).append(run)
     loss = {r.data.tags.get("lander.trial"): r.data.metrics.get("loss") for r in trials}
     ranked = sorted(by_trial, key=lambda t: (loss.get(t) is None, loss.get(t) or 0.0))
     _learning_curves(report, client, by_trial, ranked[:6], smooth_episodes)
@@ -311,11 +314,17 @@ def _trajectory(report: Report, traj: pd.DataFrame) -> None:
 def _seed_frame(seeds: list[Any]) -> pd.DataFrame:
     rows = []
     for r in seeds:
+        tags = r.data.tags
+        # A grid cell's configuration is its (pretrain, init) pair.
         row = {
             "run_id": r.info.run_id,
-            "trial": r.data.tags.get("lander.trial"),
-            "seed": r.data.tags.get("lander.seed"),
+            "trial": tags.get("lander.trial")
+            or f"{tags.get('lander.pretrain')}/{tags.get('lander.init')}",
+            "seed": tags.get("lander.seed"),
         }
+        for tag in ("pretrain", "init"):
+            if f"lander.{tag}" in tags:
+                row[tag] = tags[f"lander.{tag}"]
         row.update(
             {k[len("test_") :]: v for k, v in r.data.metrics.items() if k.startswith("test_")}
         )

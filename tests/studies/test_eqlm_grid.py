@@ -128,3 +128,14 @@ def test_changed_environment_study_on_tiny_budgets(tmp_path):
     assert sorted(frame[frame["mode"] == "online"]["n_ep"].unique()) == [2, 4]
     assert (out / "figure_6_7.png").stat().st_size > 2000
     assert "open_loop" in (out / "table_6_7.md").read_text()
+
+
+def test_report_of_a_grid(tmp_path):
+    from dashboards.report import build_report
+
+    spec = load_grid_spec(bundled_spec("eqlm-grid-reduced.toml"))
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    run_grid(spec, uri, tmp_path)
+    page = build_report(spec.name, uri, tmp_path / "report").read_text()
+    assert 'id="pareto_table"' in page and 'id="test_tables"' in page
+    assert "Pre. Run" in page
