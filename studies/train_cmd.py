@@ -60,7 +60,7 @@ def parse_assignments(items: list[str], option: str) -> dict[str, Any]:
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser("train", help="train DQN seeds of a preset and test them")
+    p = sub.add_parser("train", help="train seeds of an agent preset (DQN, PPO, SB3 DQN)")
     p.add_argument("--preset", choices=all_presets(), default="reward-optimised")
     p.add_argument(
         "--env-id",
