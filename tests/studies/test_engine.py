@@ -193,7 +193,7 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
         name = "killme"
         kind = "tpe"
         seeds = 2
-        episodes = 6
+        episodes = 12
         loss = "area"
         n_trials = 5
         [agent]
@@ -209,27 +209,38 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     """)
     )
     storage = f"sqlite:///{tmp_path}/optuna.db"
+    log = (tmp_path / "driver.log").open("w")
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local Ray
     proc = subprocess.Popen(
         [sys.executable, "-m", "studies.cli", "sweep", str(spec_path), "--root", str(tmp_path)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        stdout=log,
+        stderr=subprocess.STDOUT,
         start_new_session=True,
+        env=env,
     )
-    deadline = time.time() + 240
+    deadline = time.time() + 420
+    watcher = None  # one storage object, polled gently, so the driver is never starved
     try:
         while time.time() < deadline:
-            time.sleep(0.5)
+            time.sleep(2.0)
             if not (tmp_path / "optuna.db").exists():
                 continue
             try:
-                trials = _count(storage, "killme")
+                watcher = watcher or open_storage(storage)
+                study = optuna.load_study(study_name="killme", storage=watcher)
+                trials = study.get_trials(deepcopy=False)
             except Exception:
                 continue
             states = [t.state for t in trials]
             if states.count(TrialState.COMPLETE) >= 1 and TrialState.RUNNING in states:
                 break
+            if proc.poll() is not None:
+                break
         else:
             pytest.fail("the sweep never had a finished and a running trial")
+        if proc.poll() is not None:
+            tail = (tmp_path / "driver.log").read_text()[-3000:]
+            pytest.fail(f"the driver exited ({proc.returncode}) before it could be killed:\n{tail}")
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the driver and the Ray it started
         proc.wait()
