@@ -17,15 +17,8 @@ import pandas as pd
 from mlflow.tracking import MlflowClient
 
 from lander.config import SCENARIOS
-from studies.eqlm_grid import SUMMARY_KEYS, GridSpec, build_agents
+from studies.eqlm_grid import SUMMARY_KEYS, GridSpec, build_agents, summarise
 from studies.errors import StudyError
-
-
-def _summary(frame: pd.DataFrame) -> dict[str, float]:
-    out = {f"mean_{k}": float(frame[k].mean()) for k in SUMMARY_KEYS}
-    out.update({f"max_{k}": float(frame[k].max()) for k in SUMMARY_KEYS})
-    out["success_rate"] = float(frame["success"].mean())
-    return out
 
 
 def changed_env_study(
@@ -64,7 +57,7 @@ def changed_env_study(
         offline, env, test_episodes, env_seeds, learn=False, terminal_descent=terminal_descent
     )
     for agent, g in test.groupby("agent"):
-        rows.append({"mode": "offline", "n_ep": 0, "seed": int(str(agent)), **_summary(g)})
+        rows.append({"mode": "offline", "n_ep": 0, "seed": int(str(agent)), **summarise(g)})
     for i in exponents:
         n_ep = 2**i
         agents, env = build_agents(grid, client, pretrain, run_id, cells, changed)
@@ -73,7 +66,7 @@ def changed_env_study(
             agents, env, test_episodes, env_seeds, learn=True, terminal_descent=terminal_descent
         )
         for agent, g in test.groupby("agent"):
-            rows.append({"mode": "online", "n_ep": n_ep, "seed": int(str(agent)), **_summary(g)})
+            rows.append({"mode": "online", "n_ep": n_ep, "seed": int(str(agent)), **summarise(g)})
     if terminal_descent:
         from lander.guidance.terminal import open_loop_baseline
 
@@ -83,7 +76,7 @@ def changed_env_study(
                 "mode": "open_loop",
                 "n_ep": 0,
                 "seed": 0,
-                **_summary(
+                **summarise(
                     base[base["status"] == "optimal"].assign(
                         success=lambda f: f["success"].astype(float)
                     )

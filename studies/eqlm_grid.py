@@ -66,6 +66,19 @@ class GridSpec(_M):
     tracking_uri: str | None = None
 
 
+def summarise(frame: Any) -> dict[str, float]:
+    """A cell's summary of its test episodes: mean and max of the terminal states, and the
+    success and glideslope rates (what `lander pareto` and the report read)."""
+    out = {
+        f"{stat}_{k}": float(getattr(frame[k], stat)())
+        for k in SUMMARY_KEYS
+        for stat in ("mean", "max")
+    }
+    out["success_rate"] = float(frame["success"].mean())
+    out["glideslope_rate"] = float(frame["glideslope_ok"].mean())
+    return out
+
+
 def parse_grid_spec(data: dict[str, Any], source: str = "<spec>") -> GridSpec:
     try:
         spec = GridSpec.model_validate(data)
@@ -234,13 +247,7 @@ def cells_task(
     ts = int(time.time() * 1000)
     for agent, (init, seed, init_run) in enumerate(cells):
         frame = test[test.agent == agent]
-        metrics = [
-            Metric(f"test_{stat}_{k}", float(getattr(frame[k], stat)()), ts, 0)
-            for k in SUMMARY_KEYS
-            for stat in ("mean", "max")
-        ]
-        metrics.append(Metric("test_success_rate", float(frame["success"].mean()), ts, 0))
-        metrics.append(Metric("test_glideslope_rate", float(frame["glideslope_ok"].mean()), ts, 0))
+        metrics = [Metric(f"test_{k}", v, ts, 0) for k, v in summarise(frame).items()]
         failed = agent in agents.failed
         run = client.create_run(
             experiment_id,
