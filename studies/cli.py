@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
@@ -33,23 +34,63 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_rollout)
 
-    from studies import demos_cmd, report_cmd, sweep_cmd, train_cmd
+    from studies import demos_cmd, pareto_cmd, report_cmd, sweep_cmd, train_cmd
 
     train_cmd.add_parser(sub)
     demos_cmd.add_parser(sub)
     report_cmd.add_parsers(sub)
     sweep_cmd.add_parsers(sub)
+    pareto_cmd.add_pareto_parser(sub)
     return parser
 
 
+USER_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError,
+    FileNotFoundError,
+    FileExistsError,
+    PermissionError,
+    IsADirectoryError,
+    NotADirectoryError,
+    KeyError,
+    StudyError,
+)
+"""Errors caused by what the user asked for: one line, exit status 2."""
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    lines = [line.strip() for line in text.strip().splitlines() if line.strip()]
+    if not lines:
+        return type(exc).__name__
+    return lines[0] if len(lines) == 1 else f"{lines[0]} (and {len(lines) - 1} more)"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one ``lander`` command; returns its exit status.
+
+    Bad input exits 2 with one line on stderr naming the option or field; an
+    interrupt exits 130; anything else is a bug, reported on one line with exit
+    status 1 (``LANDER_TRACEBACK=1`` shows the traceback).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (ValueError, FileNotFoundError, KeyError, StudyError) as exc:
-        print(f"lander {args.command}: error: {exc}", file=sys.stderr)
+    except USER_ERRORS as exc:
+        print(f"lander {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"lander {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if os.environ.get("LANDER_TRACEBACK"):
+            raise
+        print(
+            f"lander {args.command}: internal error: {type(exc).__name__}: {_one_line(exc)} "
+            "(LANDER_TRACEBACK=1 shows the traceback; please report it)",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

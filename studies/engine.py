@@ -22,13 +22,12 @@ from typing import Any
 
 import optuna
 from mlflow.entities import Metric, Param
-from mlflow.tracking import MlflowClient
-from optuna.storages.journal import JournalFileBackend
 from optuna.trial import FrozenTrial, TrialState
 
 from studies.errors import StudyError
 from studies.losses import bootstrap_random_state, trial_loss
 from studies.spec import StudySpec
+from studies.stores import default_storage, default_tracking_uri, open_storage, open_tracking
 from studies.worker import SeedTask, SeedTaskResult, train_seed_batch
 
 
@@ -63,46 +62,6 @@ class SweepSummary:
 
 
 # ----------------------------------------------------------------------- storages
-
-
-def default_storage(root: Path) -> str:
-    return f"sqlite:///{(root / 'optuna.db').resolve()}"
-
-
-def default_tracking_uri(root: Path) -> str:
-    return f"sqlite:///{(root / 'mlflow.db').resolve()}"
-
-
-def open_storage(url: str) -> optuna.storages.BaseStorage:
-    """An Optuna storage from a URL: any RDB URL, or ``journal:PATH`` for a journal file."""
-    try:
-        if url.startswith("journal:"):
-            path = Path(url[len("journal:") :]).expanduser()
-            path.parent.mkdir(parents=True, exist_ok=True)
-            backend = JournalFileBackend(str(path))
-            return optuna.storages.JournalStorage(backend)
-        if url.startswith("sqlite:///"):
-            Path(url[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
-        return optuna.storages.RDBStorage(url, engine_kwargs=_engine_kwargs(url))
-    except Exception as exc:  # every backend raises its own types
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise StudyError(f"storage {url!r} cannot be opened: {first}") from None
-
-
-def _engine_kwargs(url: str) -> dict[str, Any]:
-    if url.startswith("sqlite"):
-        return {"connect_args": {"timeout": 60}}
-    return {"pool_pre_ping": True}
-
-
-def open_tracking(uri: str) -> MlflowClient:
-    client = MlflowClient(uri)
-    try:
-        client.search_experiments(max_results=1)
-    except Exception as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise StudyError(f"tracking URI {uri!r} cannot be used: {first}") from None
-    return client
 
 
 def ensure_ray(address: str | None) -> None:

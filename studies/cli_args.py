@@ -1,0 +1,84 @@
+"""Argument types of the ``lander`` command: each rejects bad input with one line.
+
+argparse turns the ``ArgumentTypeError`` into ``lander CMD: error: argument --X: ...``
+with exit status 2, before any work starts or any file is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+
+
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An integer type that accepts ``minimum`` and above."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is not allowed; it must be >= {minimum}")
+        return value
+
+    parse.__name__ = f"int>={minimum}"
+    return parse
+
+
+positive_int = int_at_least(1)
+nonnegative_int = int_at_least(0)
+
+
+def port(text: str) -> int:
+    """A TCP port, 1-65535."""
+    value = int_at_least(1)(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"{value} is not a port; allowed: 1-65535")
+    return value
+
+
+def existing_file(text: str) -> Path:
+    """A path that must name an existing file."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text}: no such file")
+    return path
+
+
+def output_dir(text: str) -> Path:
+    """A folder to write into: it may exist as a folder, never as a file."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} exists and is not a folder")
+    for parent in path.resolve().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise argparse.ArgumentTypeError(f"{text}: {parent} is not a folder")
+            break
+    return path
+
+
+def output_file(text: str) -> Path:
+    """A file to write: it may exist as a file, never as a folder."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; give a file name")
+    for parent in path.resolve().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise argparse.ArgumentTypeError(f"{text}: {parent} is not a folder")
+            break
+    return path
+
+
+__all__ = [
+    "existing_file",
+    "int_at_least",
+    "nonnegative_int",
+    "output_dir",
+    "output_file",
+    "port",
+    "positive_int",
+]

@@ -1,0 +1,207 @@
+"""Where studies keep their results: Optuna storages and MLflow tracking stores.
+
+Every command opens its stores through this module, so that the rules hold everywhere:
+
+- a command that only reads (export, pareto, report, dashboard) opens with
+  ``create=False`` and never creates a database or a folder;
+- an unreachable server is a one-line :class:`StudyError` within ``CONNECT_TIMEOUT_S``,
+  never a hang;
+- a URL is shown or stored only through :func:`mask_url`, which hides its password.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit, urlunsplit
+
+from studies.errors import StudyError
+
+CONNECT_TIMEOUT_S = 5.0
+"""How long a server may take to answer before a command gives up with one line."""
+
+_MASK = "***"
+
+
+def default_storage(root: Path) -> str:
+    """The default Optuna storage: ``ROOT/optuna.db`` as an absolute SQLite URL."""
+    return f"sqlite:///{(root / 'optuna.db').resolve()}"
+
+
+def default_tracking_uri(root: Path) -> str:
+    """The default MLflow store: ``ROOT/mlflow.db`` as an absolute SQLite URL."""
+    return f"sqlite:///{(root / 'mlflow.db').resolve()}"
+
+
+def mask_url(url: str) -> str:
+    """``url`` with any password replaced by ``***`` (user names and hosts are kept).
+
+    Handles ``scheme://user:password@host/...`` URLs and ``password=...`` query or
+    keyword arguments (libpq's ``postgresql://host/db?password=...``).
+    """
+    text = re.sub(r"(?i)(password=)[^&;\s]*", rf"\g<1>{_MASK}", url)
+    try:
+        parts = urlsplit(text)
+    except ValueError:
+        return text
+    if parts.password is None:
+        return text
+    user = parts.username or ""
+    host = parts.hostname or ""
+    if ":" in host:  # IPv6 literal
+        host = f"[{host}]"
+    netloc = f"{user}:{_MASK}@{host}" + (f":{parts.port}" if parts.port else "")
+    return urlunsplit((parts.scheme, netloc, parts.path, parts.query, parts.fragment))
+
+
+def with_credentials(masked: str, credentials_from: str | None) -> str:
+    """Put the password of ``credentials_from`` (a URL the user gave) into ``masked``.
+
+    A stored URL is masked; to reopen it the user supplies their own URL (or only their
+    password through ``LANDER_STORAGE_PASSWORD``). Never reads a password from a tag.
+    """
+    if _MASK not in masked:
+        return masked
+    password = None
+    if credentials_from:
+        password = urlsplit(credentials_from).password
+    password = password or os.environ.get("LANDER_STORAGE_PASSWORD")
+    if not password:
+        raise StudyError(
+            f"storage {masked} needs a password: pass --storage with the full URL "
+            "or set LANDER_STORAGE_PASSWORD"
+        )
+    return masked.replace(_MASK, password, 1)
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _sqlite_path(url: str) -> Path | None:
+    if url.startswith("sqlite:///"):
+        return Path(url[len("sqlite:///") :])
+    return None
+
+
+def probe_server(host: str, port: int, what: str) -> None:
+    """A plain TCP connect with a timeout, so that a dead server fails in seconds."""
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise StudyError(f"{what} {host}:{port} cannot be reached: {reason}") from None
+
+
+def _probe_url(url: str, what: str, default_port: int) -> None:
+    parts = urlsplit(url)
+    if parts.hostname:
+        probe_server(parts.hostname, parts.port or default_port, f"{what} {mask_url(url)}:")
+
+
+_RDB_PORTS = {"postgresql": 5432, "mysql": 3306}
+
+
+def open_storage(url: str, *, create: bool = True) -> Any:
+    """An Optuna storage from a URL: any RDB URL, or ``journal:PATH`` for a journal file.
+
+    Args:
+        url: ``sqlite:////abs/path.db``, ``postgresql://...``, ``journal:PATH``, ...
+        create: whether a missing SQLite or journal file may be created. Commands
+            that only read pass ``False`` and get a one-line error instead.
+
+    Raises:
+        StudyError: the storage cannot be opened (the message masks any password).
+    """
+    import optuna
+    from optuna.storages.journal import JournalFileBackend
+
+    shown = mask_url(url)
+    if url.startswith("journal:"):
+        path = Path(url[len("journal:") :]).expanduser()
+        if not create and not path.is_file():
+            raise StudyError(f"storage {shown}: no such journal file")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+        except Exception as exc:
+            raise StudyError(f"storage {shown} cannot be opened: {_first_line(exc)}") from None
+    sqlite = _sqlite_path(url)
+    if sqlite is not None:
+        if not create and not sqlite.is_file():
+            raise StudyError(f"storage {shown}: no such database file")
+        if create:
+            try:
+                sqlite.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise StudyError(f"storage {shown}: {_first_line(exc)}") from None
+        kwargs: dict[str, Any] = {"connect_args": {"timeout": 60}}
+    else:
+        scheme = urlsplit(url).scheme.split("+")[0]
+        if scheme in _RDB_PORTS:
+            _probe_url(url, "storage", _RDB_PORTS[scheme])
+        kwargs = {"pool_pre_ping": True}
+        if scheme == "postgresql":
+            kwargs["connect_args"] = {"connect_timeout": int(CONNECT_TIMEOUT_S)}
+    try:
+        return optuna.storages.RDBStorage(url, engine_kwargs=kwargs)
+    except Exception as exc:  # every backend raises its own types
+        raise StudyError(f"storage {shown} cannot be opened: {_first_line(exc)}") from None
+
+
+def open_tracking(uri: str, *, create: bool = True) -> Any:
+    """An ``MlflowClient`` on ``uri``, checked with one cheap query.
+
+    Args:
+        uri: ``sqlite:////abs/path.db``, ``http(s)://host:port``, ``file:///...``, ...
+        create: whether a missing SQLite store may be created (read-only commands pass
+            ``False``).
+
+    Raises:
+        StudyError: the store cannot be used; a server that does not answer fails within
+            ``CONNECT_TIMEOUT_S`` (MLflow's own retries would take minutes).
+    """
+    shown = mask_url(uri)
+    scheme = urlsplit(uri).scheme
+    allowed = ("sqlite", "http", "https", "file", "postgresql", "mysql", "databricks")
+    if scheme.split("+")[0] not in allowed:
+        raise StudyError(
+            f"tracking URI {shown!r}: unknown scheme {scheme!r}; "
+            "use sqlite:////ABS/PATH.db, http://HOST:PORT or file:///ABS/DIR"
+        )
+    sqlite = _sqlite_path(uri)
+    if sqlite is not None and not create and not sqlite.is_file():
+        raise StudyError(f"tracking URI {shown}: no such database file")
+    if scheme == "file" and not create and not Path(urlsplit(uri).path).is_dir():
+        raise StudyError(f"tracking URI {shown}: no such folder")
+    if scheme in ("http", "https"):
+        _probe_url(uri, "tracking server", 443 if scheme == "https" else 80)
+        os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "1")
+        os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", str(int(CONNECT_TIMEOUT_S * 2)))
+    if sqlite is not None and create:
+        sqlite.parent.mkdir(parents=True, exist_ok=True)
+    from mlflow.tracking import MlflowClient
+
+    try:
+        client = MlflowClient(uri)
+        client.search_experiments(max_results=1)
+    except Exception as exc:
+        raise StudyError(f"tracking URI {shown} cannot be used: {_first_line(exc)}") from None
+    return client
+
+
+__all__ = [
+    "CONNECT_TIMEOUT_S",
+    "default_storage",
+    "default_tracking_uri",
+    "mask_url",
+    "open_storage",
+    "open_tracking",
+    "probe_server",
+    "with_credentials",
+]

@@ -1,0 +1,51 @@
+"""Running the ``lander`` command in tests, and checking that it changed nothing."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from studies.cli import main
+
+
+@dataclass
+class Outcome:
+    code: int
+    out: str
+    err: str
+
+    @property
+    def error_lines(self) -> list[str]:
+        """stderr lines that are not argparse's usage block."""
+        lines = [ln for ln in self.err.splitlines() if ln.strip()]
+        return [ln for ln in lines if not ln.startswith(("usage:", " "))]
+
+
+def run_main(argv: list[str], capsys: pytest.CaptureFixture[str]) -> Outcome:
+    """``lander ARGV`` in this process (argparse's SystemExit becomes the exit code)."""
+    capsys.readouterr()
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 2
+    captured = capsys.readouterr()
+    return Outcome(int(code), captured.out, captured.err)
+
+
+def tree_state(root: Path) -> dict[str, str]:
+    """Every file and folder under ``root`` with a hash of its content."""
+    state: dict[str, str] = {}
+    if not root.exists():
+        return state
+    for dirpath, dirnames, filenames in os.walk(root):
+        for d in dirnames:
+            state[os.path.relpath(os.path.join(dirpath, d), root) + "/"] = "dir"
+        for f in filenames:
+            path = os.path.join(dirpath, f)
+            digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+            state[os.path.relpath(path, root)] = digest
+    return state
