@@ -1,0 +1,78 @@
+"""Running a server (MLflow UI, optuna-dashboard) as a child that never outlives us.
+
+The child gets its own process group, so that one signal reaches the server and every
+worker it forks. SIGTERM, SIGHUP and Ctrl-C on ``lander`` stop the whole group; on Linux
+the child also gets SIGTERM if ``lander`` itself is killed (``PR_SET_PDEATHSIG``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Sequence
+from types import FrameType
+
+_PR_SET_PDEATHSIG = 1
+STOP_GRACE_S = 10.0
+"""How long the server may take to stop after SIGTERM before it is killed."""
+
+
+def _die_with_parent() -> None:  # runs in the child, between fork and exec
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+        except (OSError, AttributeError):
+            pass
+
+
+def stop_group(proc: subprocess.Popen[bytes]) -> None:
+    """SIGTERM the child's process group, then SIGKILL what is left after the grace time."""
+    for sig, wait_s in ((signal.SIGTERM, STOP_GRACE_S), (signal.SIGKILL, 5.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=wait_s)
+        except subprocess.TimeoutExpired:
+            continue
+        # The leader is gone; make sure its workers went with it.
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        return
+
+
+def run_server(cmd: Sequence[str]) -> int:
+    """Run ``cmd`` until it exits or we are told to stop; returns its exit status.
+
+    Returns 0 when stopped by SIGTERM/SIGHUP or Ctrl-C (stopping is what the user asked
+    for), else the server's own exit status.
+    """
+    sys.stdout.flush()
+    proc = subprocess.Popen(list(cmd), start_new_session=True, preexec_fn=_die_with_parent)
+    stopped = False
+
+    def forward(signum: int, frame: FrameType | None) -> None:
+        nonlocal stopped
+        stopped = True
+        raise KeyboardInterrupt
+
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        code = proc.wait()
+    except KeyboardInterrupt:
+        stopped = True
+        code = 0
+    finally:
+        stop_group(proc)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return 0 if stopped else code
+
+
+__all__ = ["STOP_GRACE_S", "run_server", "stop_group"]
