@@ -7,6 +7,7 @@ the child also gets SIGTERM if ``lander`` itself is killed (``PR_SET_PDEATHSIG``
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -22,10 +23,8 @@ STOP_GRACE_S = 10.0
 
 def _die_with_parent() -> None:  # runs in the child, between fork and exec
     if sys.platform.startswith("linux"):
-        try:
+        with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-        except (OSError, AttributeError):
-            pass
 
 
 def stop_group(proc: subprocess.Popen[bytes]) -> None:
@@ -40,10 +39,8 @@ def stop_group(proc: subprocess.Popen[bytes]) -> None:
         except subprocess.TimeoutExpired:
             continue
         # The leader is gone; make sure its workers went with it.
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
         return
 
 
