@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 TORCH_SPEC  ?= torch==2.13.0
 TORCH_INDEX ?=
 
-.PHONY: install quickstart test lint format bench clean
+.PHONY: install system-deps quickstart test lint format bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,11 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	touch $@
 
 install: $(VENV)/.installed
+
+# System packages for the browser and scale-out tests (Chromium, PostgreSQL); needs root
+# or sudo. Without them those tests skip with one reason line.
+system-deps:
+	bash .ci/system-deps.sh
 
 quickstart: install
 	$(BIN)/lander quickstart

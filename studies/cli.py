@@ -7,6 +7,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from studies.cli_args import nonnegative_int, positive_int
 from studies.errors import StudyError
 
 
@@ -29,9 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     from lander.config import SCENARIOS
 
     p = sub.add_parser("rollout", help="fly random-policy episodes, print the terminal table")
-    p.add_argument("--episodes", type=int, default=200, help="episodes to fly")
+    p.add_argument("--episodes", type=positive_int, default=200, help="episodes to fly")
     p.add_argument("--scenario", choices=sorted(SCENARIOS), default="nominal")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
     p.set_defaults(func=_cmd_rollout)
 
     from studies import demos_cmd, pareto_cmd, report_cmd, sweep_cmd, train_cmd

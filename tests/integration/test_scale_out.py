@@ -36,13 +36,7 @@ def _free_port() -> int:
 def _pg_bin() -> Path:
     found = sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"))
     if not found:
-        subprocess.run(["apt-get", "update", "-q"], check=True)
-        subprocess.run(
-            ["apt-get", "install", "-y", "-q", "postgresql"],
-            check=True,
-            env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"},
-        )
-        found = sorted(glob.glob("/usr/lib/postgresql/*/bin/initdb"))
+        pytest.skip("PostgreSQL is not installed; run `make system-deps`")
     return Path(found[-1]).parent
 
 
@@ -55,7 +49,9 @@ def _as_pg(*cmd: str) -> None:
 def postgres():
     pg = _pg_bin()
     if os.geteuid() == 0 and subprocess.run(["id", PG_USER], capture_output=True).returncode:
-        subprocess.run(["useradd", "--system", "--no-create-home", PG_USER], check=True)
+        pytest.skip(
+            f"PostgreSQL cannot run as root and user {PG_USER} is missing; run `make system-deps`"
+        )
     # Outside pytest's root-only temp folder, so that the server's user can reach it.
     data = Path(tempfile.mkdtemp(prefix="lander-pg-"))
     if os.geteuid() == 0:
