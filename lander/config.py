@@ -1,4 +1,4 @@
-"""Configuration of the powered-descent environment (SPEC §1) and its scenario presets.
+"""Configuration of the powered-descent environment (docs/environment.md) and its scenario presets.
 
 Every constant of the environment lives in :class:`EnvConfig`, a frozen dataclass that
 validates itself on construction. Scenario presets are plain dictionaries of overrides, so

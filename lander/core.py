@@ -31,7 +31,7 @@ from lander.reward import (
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-#: Keys of the per-episode terminal statistics (SPEC §1), in table order.
+#: Keys of the per-episode terminal statistics (docs/environment.md), in table order.
 TERMINAL_KEYS = (
     "xy_position_m",
     "xy_velocity_mps",

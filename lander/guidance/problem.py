@@ -1,4 +1,4 @@
-"""Minimum-fuel powered descent as a convex program (SPEC §3, thesis Eq. 5.21-5.40).
+"""Minimum-fuel powered descent as a convex program (docs/guidance.md, thesis Eq. 5.21-5.40).
 
 The lossless convexification of Acikmese & Ploen: controls u = F_T / m and sigma = Gamma / m,
 log-mass z = ln m, N Euler steps of dt = t_f / N with zero-order hold. One cvxpy problem is
