@@ -1,4 +1,4 @@
-"""DQN hyperparameters (Algorithm 1, SPEC §2) and the thesis's named sets."""
+"""DQN hyperparameters (Algorithm 1, docs/agents.md) and the thesis's named sets."""
 
 from __future__ import annotations
 
@@ -10,6 +10,51 @@ from typing import Any
 
 class AgentConfigError(ValueError):
     """An invalid hyperparameter; the message names it and what is allowed."""
+
+
+_TYPE_NAMES = {
+    "float": "a number",
+    "int": "an integer",
+    "bool": "true or false",
+    "str": "a string",
+    "tuple[int, ...]": "a list of integers",
+}
+
+
+def _has_type(value: Any, annotation: str) -> bool:
+    if annotation == "float":
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if annotation == "int":
+        return isinstance(value, int) and not isinstance(value, bool)
+    if annotation == "bool":
+        return isinstance(value, bool)
+    if annotation == "str":
+        return isinstance(value, str)
+    if annotation == "tuple[int, ...]":
+        return isinstance(value, list | tuple) and all(
+            isinstance(n, int) and not isinstance(n, bool) for n in value
+        )
+    return True
+
+
+def check_field_types(config: Any) -> None:
+    """Every field of a hyperparameter dataclass has its declared type, or an error naming it."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        annotation = str(f.type)
+        if not _has_type(value, annotation):
+            raise AgentConfigError(
+                f"{f.name} = {value!r} has the wrong type; allowed: {_TYPE_NAMES[annotation]}"
+            )
+
+
+def replace_fields(config: Any, label: str, overrides: dict[str, Any]) -> Any:
+    """``dataclasses.replace`` with unknown fields reported in one line naming the allowed."""
+    names = {f.name for f in dataclasses.fields(config)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise AgentConfigError(f"unknown {label} field(s) {unknown}; allowed: {sorted(names)}")
+    return dataclasses.replace(config, **overrides)
 
 
 @dataclass(frozen=True)
@@ -45,16 +90,12 @@ class DQNConfig:
     """RMSprop epsilon (TensorFlow/Keras default)."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.hidden, list | tuple):
-            object.__setattr__(self, "hidden", tuple(self.hidden))
+        check_field_types(self)
+        object.__setattr__(self, "hidden", tuple(self.hidden))
         _validate(self)
 
     def replace(self, **overrides: Any) -> DQNConfig:
-        names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(overrides) - names)
-        if unknown:
-            raise AgentConfigError(f"unknown DQN field(s) {unknown}; allowed: {sorted(names)}")
-        return dataclasses.replace(self, **overrides)
+        return replace_fields(self, "DQN", overrides)
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -126,7 +167,7 @@ def _set(
     )
 
 
-#: The hyperparameter sets of the thesis (SPEC §2 table), by name.
+#: The hyperparameter sets of the thesis (Tables 4.3, 4.6 and 6.1; docs/agents.md), by name.
 PRESETS: dict[str, DQNConfig] = {
     "untuned": _set(100, 150, 100, 2e-5, 65, 0.5, 2000, 0.95, 100),
     "area-optimised": _set(212, 80, 218, 3.96e-5, 70, 0.367, 300, 0.914, 58),
@@ -159,5 +200,7 @@ __all__ = [
     "PRESET_ENVIRONMENTS",
     "AgentConfigError",
     "DQNConfig",
+    "check_field_types",
     "get_preset",
+    "replace_fields",
 ]

@@ -16,6 +16,8 @@ alone (K = 1) or in a batch (tested).
 from __future__ import annotations
 
 import os
+import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -35,7 +37,36 @@ from lander.demo_file import Demonstrations
 from lander.vector import PoweredDescentVectorEnv
 
 CHECKPOINT_NAME = "checkpoint.pt"
+PREVIOUS_CHECKPOINT_NAME = "checkpoint.prev.pt"
 CHECKPOINT_FORMAT = 1
+_STATE_KEYS = frozenset(
+    {
+        "format",
+        "config",
+        "env_config",
+        "seeds",
+        "n_episodes",
+        "params",
+        "target",
+        "optimizer",
+        "memory",
+        "global_step",
+        "episode_count",
+        "active",
+        "diverged",
+        "loss_sum",
+        "updates",
+        "explore_rngs",
+        "sample_rngs",
+        "env",
+        "obs",
+        "rows",
+    }
+)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be read; the message names the file."""
 
 
 @dataclass(frozen=True)
@@ -311,26 +342,66 @@ class DQNTrainer:
         }
 
     def save_checkpoint(self, directory: str | Path) -> Path:
-        """Write ``directory/checkpoint.pt`` atomically (tensors and plain data only)."""
+        """Write ``directory/checkpoint.pt`` safely; the one before becomes ``checkpoint.prev.pt``.
+
+        The new checkpoint is written to a temporary file of its own, flushed to disk and
+        renamed over ``checkpoint.pt`` after the previous one was renamed to
+        ``checkpoint.prev.pt``: a crash at any point leaves a complete checkpoint behind,
+        which :meth:`load_checkpoint` finds.
+        """
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         path = directory / CHECKPOINT_NAME
-        tmp = path.with_suffix(".tmp")
-        torch.save(self.state_dict(), tmp)
-        os.replace(tmp, path)
+        fd, tmp_name = tempfile.mkstemp(prefix=".checkpoint.", suffix=".tmp", dir=directory)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                torch.save(self.state_dict(), f)
+                f.flush()
+                os.fsync(f.fileno())
+            if path.is_file():
+                os.replace(path, directory / PREVIOUS_CHECKPOINT_NAME)
+            os.replace(tmp_name, path)
+        except BaseException:
+            Path(tmp_name).unlink(missing_ok=True)
+            raise
+        _fsync_dir(directory)
         return path
 
     @classmethod
     def load_checkpoint(
-        cls, directory: str | Path, demos: Demonstrations | None = None
+        cls,
+        directory: str | Path,
+        demos: Demonstrations | None = None,
+        report: Callable[[str], None] | None = None,
     ) -> DQNTrainer:
-        """Rebuild a trainer from ``directory/checkpoint.pt``; it continues bit for bit."""
-        path = Path(directory) / CHECKPOINT_NAME
-        if not path.is_file():
-            raise FileNotFoundError(f"no checkpoint at {path}")
-        state = torch.load(path, weights_only=True)
-        if state.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"{path}: unsupported checkpoint format {state.get('format')}")
+        """Rebuild a trainer from ``directory/checkpoint.pt``; it continues bit for bit.
+
+        A missing or damaged ``checkpoint.pt`` falls back to ``checkpoint.prev.pt``, saying
+        so through ``report`` (default: a line on stderr); :class:`CheckpointError` when
+        neither can be read.
+        """
+        directory = Path(directory)
+        latest, previous = directory / CHECKPOINT_NAME, directory / PREVIOUS_CHECKPOINT_NAME
+        if not latest.is_file() and not previous.is_file():
+            raise FileNotFoundError(f"no checkpoint at {latest}")
+        problems = []
+        for path in (latest, previous):
+            if not path.is_file():
+                problems.append(f"{path.name} is missing")
+                continue
+            try:
+                state = _read_checkpoint(path)
+            except CheckpointError as exc:
+                problems.append(str(exc))
+                continue
+            if path == previous:
+                say = report or (lambda text: print(text, file=sys.stderr))
+                say(f"{problems[0]}; resuming from the previous checkpoint {path}")
+            return cls._from_state(state, demos)
+        raise CheckpointError(f"no readable checkpoint in {directory}: " + "; ".join(problems))
+
+    @classmethod
+    def _from_state(cls, state: dict[str, Any], demos: Demonstrations | None) -> DQNTrainer:
         trainer = cls(
             DQNConfig(**state["config"]),
             EnvConfig.from_dict(state["env_config"]),
@@ -361,6 +432,35 @@ class DQNTrainer:
         return trainer
 
 
+def _read_checkpoint(path: Path) -> dict[str, Any]:
+    """A checkpoint's state, or :class:`CheckpointError` naming the file."""
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as exc:  # a damaged file fails in zip, pickle or tensor reading
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"{path} is damaged ({first})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        found = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise CheckpointError(f"{path}: unsupported checkpoint format {found!r}")
+    missing = sorted(_STATE_KEYS - set(state))
+    if missing:
+        raise CheckpointError(f"{path} is damaged (missing {missing})")
+    return state
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def episodes_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
     """The learning curves as a DataFrame sorted by seed and episode."""
     frame = pd.DataFrame(rows)
@@ -385,4 +485,14 @@ def train(
     return trainer.result()
 
 
-__all__ = ["DQNTrainer", "SeedStreams", "TrainResult", "episodes_frame", "seed_streams", "train"]
+__all__ = [
+    "CHECKPOINT_NAME",
+    "PREVIOUS_CHECKPOINT_NAME",
+    "CheckpointError",
+    "DQNTrainer",
+    "SeedStreams",
+    "TrainResult",
+    "episodes_frame",
+    "seed_streams",
+    "train",
+]

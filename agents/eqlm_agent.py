@@ -158,7 +158,10 @@ class EQLMAgents:
     def targets_for(
         self, batch: tuple[np.ndarray, ...], agent: int | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(H, T) of SPEC §2: T = Q(s, .) except T[a] = r + gamma max_a Q_target(s', a)."""
+        """(H, T) of thesis §6.2 (docs/agents.md).
+
+        T = Q(s, .) except T[a] = r + gamma max_a Q_target(s', a).
+        """
         obs, action, reward, next_obs, done = batch
         sl = slice(None) if agent is None else slice(agent, agent + 1)
         hidden = [p[sl] for p in self.hidden]

@@ -1,9 +1,10 @@
 """stable-baselines3 agents: PPO on the continuous env and SB3's DQN as a reference.
 
-Each seed is trained by SB3 on one ``PoweredDescentEnv`` (SB3's DummyVecEnv of one env)
-for a number of *episodes*, like our DQN: a callback collects the env's terminal
-statistics at every episode end into rows of the shared learning-curve format and stops
-training after the last episode.
+Each seed is trained by SB3 for a number of *episodes*, like our DQN: PPO on ``n_envs``
+environments of our numpy vector env (``agents.sb3_vec.LanderVecEnv``; SB3's DummyVecEnv
+with ``vec_env = "sb3"``), SB3's DQN on one ``PoweredDescentEnv``. A callback collects the
+terminal statistics of every episode that ends, in any of the environments, into rows of
+the shared learning-curve format and stops training after the last episode.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from agents.config import AgentConfigError
+from agents.config import AgentConfigError, check_field_types, replace_fields
 from lander.config import EnvConfig
 from lander.core import TERMINAL_KEYS
 from lander.env import PoweredDescentEnv
@@ -50,6 +51,7 @@ class PPOConfig:
     (benchmarks/ppo_vec_env.py); ``sb3``: SB3's DummyVecEnv of single envs."""
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
         checks = [
             ("learning_rate", self.learning_rate > 0 and math.isfinite(self.learning_rate), "> 0"),
@@ -81,11 +83,7 @@ class PPOConfig:
         return dataclasses.asdict(self)
 
     def replace(self, **overrides: Any) -> PPOConfig:
-        names = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(overrides) - names)
-        if unknown:
-            raise AgentConfigError(f"unknown PPO field(s) {unknown}; allowed: {sorted(names)}")
-        return dataclasses.replace(self, **overrides)
+        return replace_fields(self, "PPO", overrides)
 
 
 @dataclass(frozen=True)
@@ -103,6 +101,7 @@ class SB3DQNConfig:
     replay_capacity: int = 100_000
 
     def __post_init__(self) -> None:
+        check_field_types(self)
         object.__setattr__(self, "hidden", tuple(int(n) for n in self.hidden))
         if not (
             self.lr > 0
@@ -131,7 +130,7 @@ class SB3DQNConfig:
         return dataclasses.asdict(self)
 
     def replace(self, **overrides: Any) -> SB3DQNConfig:
-        return dataclasses.replace(self, **overrides)
+        return replace_fields(self, "SB3 DQN", overrides)
 
 
 PPO_PRESETS: dict[str, PPOConfig] = {
@@ -156,12 +155,15 @@ class EpisodeRecorder:
     seed: int
     n_episodes: int
     rows: list[dict[str, Any]] = field(default_factory=list)
+    envs: list[int] = field(default_factory=list)
+    """Per row, the index of the environment (of the model's vector env) it came from."""
 
     def __call__(self, infos: Sequence[dict[str, Any]]) -> bool:
-        for info in infos:
+        for env_index, info in enumerate(infos):
             terminal = info.get("terminal")
             if terminal is None:
                 continue
+            self.envs.append(env_index)
             row = {
                 "seed": self.seed,
                 "episode": len(self.rows) + 1,
@@ -192,18 +194,20 @@ def _callback(recorder: EpisodeRecorder) -> Any:
 
 
 def make_model(kind: str, config: Any, env_config: EnvConfig, seed: int) -> Any:
-    """A seeded SB3 model on our env (continuous for PPO, discrete for DQN)."""
+    """A seeded SB3 model on our env.
+
+    PPO trains on ``config.n_envs`` continuous environments: our numpy vector env behind
+    SB3's VecEnv (:class:`agents.sb3_vec.LanderVecEnv`) by default, SB3's DummyVecEnv with
+    ``vec_env = "sb3"``. SB3's DQN trains on one discrete env.
+    """
     from stable_baselines3 import DQN, PPO
 
-    env = PoweredDescentEnv(config=env_config, continuous=kind == "ppo")
-    env.reset(seed=seed)
-    env.action_space.seed(seed)
     if kind == "ppo":
         c = config
         act = torch.nn.Tanh if c.activation == "tanh" else torch.nn.ReLU
         return PPO(
             "MlpPolicy",
-            env,
+            _vec_env(c, env_config, seed),
             learning_rate=c.learning_rate,
             n_steps=c.n_steps,
             batch_size=c.batch_size,
@@ -224,6 +228,9 @@ def make_model(kind: str, config: Any, env_config: EnvConfig, seed: int) -> Any:
             verbose=0,
         )
     c = config
+    env = PoweredDescentEnv(config=env_config, continuous=False)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
     return DQN(
         "MlpPolicy",
         env,

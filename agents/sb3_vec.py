@@ -22,14 +22,17 @@ class LanderVecEnv(VecEnv):
 
     def __init__(self, config: EnvConfig, seeds: Sequence[int], continuous: bool = True):
         self.venv = PoweredDescentVectorEnv(len(seeds), config=config, continuous=continuous)
-        self._seeds = [int(s) for s in seeds]
         super().__init__(
             len(seeds), self.venv.single_observation_space, self.venv.single_action_space
         )
+        # SB3's convention: seeds for the next reset only; ``seed(s)`` (which SB3's models
+        # call with their own seed) replaces them, and a reset uses them up.
+        self._seeds = [int(s) for s in seeds]
         self._actions: np.ndarray | None = None
 
     def reset(self) -> np.ndarray:
-        obs, _ = self.venv.reset(seed=self._seeds)
+        obs, _ = self.venv.reset(seed=list(self._seeds))
+        self._reset_seeds()
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:

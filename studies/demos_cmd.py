@@ -9,21 +9,42 @@ from typing import Any
 
 from tqdm import tqdm
 
+from studies.cli_args import int_at_least, output_file
+
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("demos", help="optimal-control demonstrations for DQN (Algorithm 2)")
-    p.add_argument("--out", type=Path, default=Path("runs/demos.npz"))
+    p.add_argument(
+        "--out", type=output_file, default=Path("runs/demos.npz"), help="demonstration file"
+    )
     p.add_argument("--state", choices=["shaped", "raw"], default="shaped")
     p.add_argument("--tz-constraint", choices=["thesis", "lossless", "off"], default="thesis")
-    p.add_argument("--nodes", type=int, default=100, help="time steps of the optimiser")
-    p.add_argument("--stats", type=Path, default=None, help="also write per-IC stats (CSV)")
+    p.add_argument(
+        "--nodes", type=int_at_least(5), default=100, help="time steps of the optimiser (>= 5)"
+    )
+    p.add_argument("--stats", type=output_file, default=None, help="also write per-IC stats (CSV)")
     p.add_argument(
         "--fit-target-velocity",
         action="store_true",
         help="fit Eq. A.1's polynomial target velocity to the optimal trajectories",
     )
-    p.add_argument("--degrees", default="2,3,2", help="polynomial degree per axis: x,y,z")
+    p.add_argument(
+        "--degrees",
+        default="2,3,2",
+        help="polynomial degree per axis for --fit-target-velocity: x,y,z, each >= 0",
+    )
     p.set_defaults(func=run)
+
+
+def parse_degrees(text: str) -> list[int]:
+    """``"2,3,2"``: three polynomial degrees >= 0, one per axis."""
+    try:
+        degrees = [int(d) for d in text.split(",")]
+    except ValueError:
+        degrees = []
+    if len(degrees) != 3 or min(degrees) < 0:
+        raise ValueError(f"--degrees {text!r}: expected three integers >= 0 like 2,3,2")
+    return degrees
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     from lander.guidance import GuidanceConfig
     from lander.guidance.demos import make_demonstrations, statistics_tables
 
+    degrees = parse_degrees(args.degrees)  # checked before any work
     env = make_config("demonstrations", observation=args.state)
     guidance = GuidanceConfig(
         gs_lim_deg=env.gs_lim_deg,
@@ -58,12 +80,6 @@ def run(args: argparse.Namespace) -> int:
         from lander.guidance.problem import Trajectory
 
         trajectories = [r if isinstance(r, Trajectory) else r.trajectory for r in records]
-        try:
-            degrees = [int(d) for d in args.degrees.split(",")]
-        except ValueError:
-            raise ValueError(
-                f"--degrees {args.degrees!r}: expected three integers like 2,3,2"
-            ) from None
         fitted = fit_from_trajectories(trajectories, degrees)
         print("\nTarget velocity (Eq. A.1) fitted to the optimal trajectories:\n")
         print(coefficients_table(fitted))

@@ -1,15 +1,25 @@
 """``lander train``: train K seeds of a named DQN preset, test them, write the outputs.
 
 Outputs in ``--out DIR``: ``episodes.parquet`` (one row per seed and episode),
-``checkpoint.pt`` (resumable with ``--resume``), ``test_table.md`` and
-``test_episodes.parquet`` (greedy test episodes per seed), ``run.json`` (configuration,
-seeds, diverged seeds).
+``checkpoint.pt`` and the one before it, ``checkpoint.prev.pt`` (DQN; resumable with
+``--resume``), ``test_table.md`` and ``test_episodes.parquet`` (greedy test episodes per
+seed), ``run.json`` (configuration, seeds), ``summary.json`` (diverged seeds).
+
+Every option is checked before any work starts or anything is written. While a run
+writes into ``DIR`` it holds an exclusive lock on ``DIR/.lock``: a second ``lander train``
+into the same folder is refused.
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
+import os
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -17,17 +27,20 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from agents.config import PRESET_ENVIRONMENTS
-from agents.dqn import CHECKPOINT_NAME, DQNTrainer
+from agents.config import PRESET_ENVIRONMENTS, AgentConfigError
+from agents.dqn import CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, DQNTrainer
 from agents.evaluate import evaluate, greedy_policy
 from agents.registry import all_presets, check_env_id, kind_of, save_weights
 from lander.config import SCENARIOS, EnvConfig, make_config
 from lander.demo_file import load_demonstrations
 from lander.stats import terminal_table_markdown
+from studies.cli_args import existing_file, nonnegative_int, output_dir, positive_int
+
+LOCK_NAME = ".lock"
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``"0-7"``, ``"1,4,9"``, ``"0-3,10"`` or a count ``"8"`` is not accepted: be explicit."""
+    """Seeds from ``"0-7"``, ``"1,4,9"`` or ``"0-3,10"`` (``"8"`` is seed 8, not a count)."""
     seeds: list[int] = []
     try:
         for part in text.split(","):
@@ -40,8 +53,8 @@ def parse_seeds(text: str) -> list[int]:
         raise ValueError(
             f"--seeds {text!r}: expected a range like 0-7 or a list like 1,4,9"
         ) from None
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds {text!r}: seeds must be distinct and at least one")
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ValueError(f"--seeds {text!r}: seeds must be distinct integers >= 0, at least one")
     return seeds
 
 
@@ -79,70 +92,144 @@ def add_parser(sub: Any) -> None:
         default=None,
         help="environment scenario (default: the preset's)",
     )
-    p.add_argument("--episodes", type=int, default=4000, help="training episodes per seed")
-    p.add_argument("--seeds", default="0-7", help="e.g. 0-7 or 1,4,9")
-    p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--test-episodes", type=int, default=500, help="greedy test episodes per seed")
-    p.add_argument("--demos", type=Path, default=None, help="demonstration file (Algorithm 2)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument(
+        "--episodes", type=positive_int, default=4000, help="training episodes per seed (>= 1)"
+    )
+    p.add_argument(
+        "--seeds", default="0-7", help="distinct seeds >= 0, e.g. 0-7 or 1,4,9 or 0-3,10"
+    )
+    p.add_argument(
+        "--out",
+        type=output_dir,
+        required=True,
+        help="output folder; one run per folder, locked while a run writes into it",
+    )
+    p.add_argument(
+        "--test-episodes",
+        type=nonnegative_int,
+        default=500,
+        help="greedy test episodes per seed (0: no test)",
+    )
+    p.add_argument(
+        "--demos", type=existing_file, default=None, help="demonstration file (Algorithm 2)"
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the DQN run stored in --out (from checkpoint.pt, or checkpoint.prev.pt "
+        "if that is damaged); refused when --out holds no checkpoint",
+    )
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (>= 1)")
     p.add_argument(
         "--agent",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a DQN hyperparameter (repeatable)",
+        help="override a hyperparameter of the preset (repeatable; VALUE read as JSON)",
     )
     p.add_argument(
         "--env",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override an environment field (repeatable)",
+        help="override an environment field (repeatable; VALUE read as JSON)",
     )
-    p.add_argument("--checkpoint-every", type=int, default=50_000, help="steps between checkpoints")
+    p.add_argument(
+        "--checkpoint-every",
+        type=positive_int,
+        default=50_000,
+        help="environment steps between DQN checkpoints (>= 1)",
+    )
     p.set_defaults(func=run)
 
 
 def build_configs(args: argparse.Namespace) -> tuple[Any, EnvConfig]:
     kind = kind_of(args.preset)
     check_env_id(args.preset, args.env_id)
-    agent = kind.make_config(args.preset, parse_assignments(args.agent, "--agent"))
+    try:
+        agent = kind.make_config(args.preset, parse_assignments(args.agent, "--agent"))
+    except AgentConfigError as exc:
+        raise AgentConfigError(f"--agent: {exc}") from None
     scenario, env_overrides = PRESET_ENVIRONMENTS.get(args.preset, ("nominal", {}))
     overrides = dict(env_overrides)
     if args.state is not None:
         overrides["observation"] = args.state
     overrides.update(parse_assignments(args.env, "--env"))
-    return agent, make_config(args.scenario or scenario, **overrides)
+    try:
+        return agent, make_config(args.scenario or scenario, **overrides)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"--env: {exc}") from None
 
 
 def run(args: argparse.Namespace) -> int:
-    torch.set_num_threads(args.threads)
     agent, env_config = build_configs(args)
     kind = kind_of(args.preset)
     seeds = parse_seeds(args.seeds)
+    if args.demos is not None and kind.name != "dqn":
+        raise ValueError(f"--demos: the {kind.name} agent does not use demonstrations")
     demos = load_demonstrations(args.demos) if args.demos is not None else None
+    if demos is not None:
+        demos.check_compatible(env_config)
     out: Path = args.out
-    if kind.name == "dqn":
-        episodes, policies, diverged = _train_dqn(args, agent, env_config, seeds, demos, out)
-    else:
-        if args.resume:
-            raise ValueError(f"--resume: {kind.name} runs (SB3) cannot be resumed; rerun them")
-        if (out / "episodes.parquet").exists():
-            raise ValueError(f"{out} already holds a run; pick another --out")
-        output = kind.train(agent, env_config, seeds, args.episodes, demos)
-        save_weights(output, out)
-        episodes, policies, diverged = output.episodes, output.policies, output.diverged
-    _write_run_json(args, agent, env_config, seeds, out)
-    episodes.to_parquet(out / "episodes.parquet", index=False)
-    summary = {"diverged": {str(k): v for k, v in diverged.items()}}
-    if diverged:
-        print(f"diverged seeds (seed: episode): {diverged}")
-    if args.test_episodes > 0:
-        _write_test_tables(args, env_config, seeds, policies, diverged, kind.continuous, out)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    _check_out(args, kind.name, out)  # before anything is created
+    out.mkdir(parents=True, exist_ok=True)
+    with lock_folder(out):
+        _check_out(args, kind.name, out)  # again, now that no other run can write here
+        torch.set_num_threads(args.threads)
+        if kind.name == "dqn":
+            episodes, policies, diverged = _train_dqn(args, agent, env_config, seeds, demos, out)
+        else:
+            output = kind.train(agent, env_config, seeds, args.episodes, demos)
+            save_weights(output, out)
+            episodes, policies, diverged = output.episodes, output.policies, output.diverged
+        _write_run_json(args, agent, env_config, seeds, out)
+        episodes.to_parquet(out / "episodes.parquet", index=False)
+        summary = {"diverged": {str(k): v for k, v in diverged.items()}}
+        if diverged:
+            print(f"diverged seeds (seed: episode): {diverged}")
+        if args.test_episodes > 0:
+            _write_test_tables(args, env_config, seeds, policies, diverged, kind.continuous, out)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(f"outputs in {out}")
     return 0
+
+
+def _check_out(args: argparse.Namespace, kind: str, out: Path) -> None:
+    """Refuse an --out that holds another run, or a --resume with nothing to resume."""
+    has_checkpoint = any((out / n).is_file() for n in (CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME))
+    if kind != "dqn":
+        if args.resume:
+            raise ValueError(f"--resume: {kind} runs (SB3) cannot be resumed; rerun them")
+        if has_checkpoint or (out / "episodes.parquet").exists():
+            raise ValueError(f"--out {out} already holds a run; pick another --out")
+        return
+    if args.resume and not has_checkpoint:
+        raise ValueError(f"--resume: {out} holds no checkpoint ({CHECKPOINT_NAME}) to resume")
+    if not args.resume and (has_checkpoint or (out / "episodes.parquet").exists()):
+        raise ValueError(
+            f"--out {out} already holds a run; pass --resume to continue it or pick another --out"
+        )
+
+
+@contextmanager
+def lock_folder(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``out/.lock`` for the whole run (released on exit).
+
+    A folder already locked by another process is a ValueError naming that process.
+    """
+    fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 4096, 0).decode(errors="replace").strip() or "another process"
+            raise ValueError(f"{out} is in use by {holder}") from None
+        started = time.strftime("%Y-%m-%d %H:%M:%S %z")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} (lander train started at {started})\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def _write_run_json(
@@ -169,13 +256,8 @@ def _train_dqn(
     demos: Any,
     out: Path,
 ) -> tuple[pd.DataFrame, list[Any], dict[int, int]]:
-    has_checkpoint = (out / CHECKPOINT_NAME).is_file()
-    if has_checkpoint and not args.resume:
-        raise ValueError(
-            f"{out} already holds a run; pass --resume to continue it or pick another --out"
-        )
-    if args.resume and has_checkpoint:
-        trainer = DQNTrainer.load_checkpoint(out, demos)
+    if args.resume:
+        trainer = DQNTrainer.load_checkpoint(out, demos, report=_say)
         _check_same_run(trainer, agent, env_config, seeds, args.episodes)
     else:
         trainer = DQNTrainer(agent, env_config, seeds, args.episodes, demos)
@@ -196,6 +278,10 @@ def _train_dqn(
     result = trainer.result()
     policies = [greedy_policy(result.params, i) for i in range(len(seeds))]
     return result.episodes, policies, result.diverged
+
+
+def _say(text: str) -> None:
+    print(f"lander train: {text}", file=sys.stderr)
 
 
 def _write_test_tables(

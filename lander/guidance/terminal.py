@@ -17,8 +17,12 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from lander.config import EnvConfig
-from lander.dynamics import interpolate_knots, n_disturbance_knots, sample_initial_state
-from lander.guidance.demos import rollout_continuous
+from lander.dynamics import (
+    interpolate_knots,
+    n_disturbance_knots,
+    sample_initial_state,
+    step_dynamics,
+)
 from lander.guidance.problem import GuidanceConfig, Trajectory
 from lander.guidance.search import solve_min_fuel
 from lander.reward import glideslope_deg
@@ -36,10 +40,37 @@ def _disturbance_for(traj: Trajectory, config: EnvConfig, rng: np.random.Generat
     return interpolate_knots(knots, traj.t[:-1], config.disturbance_interval_s)
 
 
+def fly_to_touchdown(
+    traj: Trajectory, config: EnvConfig, disturbance: Array | None = None
+) -> tuple[Array, Array, float, bool]:
+    """Fly the planned acceleration open loop through the env's RK4 dynamics until touchdown.
+
+    Like the env, the flight ends at the end of the first control interval with r_z <= 0
+    (touchdown); a plan that ends above the ground ends there, not landed. The thrust of
+    interval k is u_k times the lander's actual mass (see
+    :func:`lander.guidance.demos.rollout_continuous`). Returns final position, velocity,
+    fuel (kg) and whether r_z <= 0 was reached.
+    """
+    r, v = traj.position[:1].copy(), traj.velocity[:1].copy()
+    m = traj.mass[:1].copy()
+    dt = traj.t_f / len(traj.acceleration)
+    g = np.asarray(config.gravity_mps2)
+    landed = False
+    for k, accel in enumerate(traj.acceleration):
+        d = np.zeros((1, 3)) if disturbance is None else disturbance[k : k + 1]
+        r, v, m = step_dynamics(
+            r, v, m, accel[None] * m[:, None], d, g, config.alpha_t, dt, config.substeps
+        )
+        if r[0, 2] <= 0.0:
+            landed = True
+            break
+    return r[0], v[0], float(traj.mass[0] - m[0]), landed
+
+
 def _land(
     traj: Trajectory, config: EnvConfig, rng: np.random.Generator, offset_xy: Array
 ) -> dict[str, Any]:
-    r, v, fuel = rollout_continuous(traj, config, _disturbance_for(traj, config, rng))
+    r, v, fuel, landed = fly_to_touchdown(traj, config, _disturbance_for(traj, config, rng))
     r = r + np.array([offset_xy[0], offset_xy[1], 0.0])
     c = config
     min_gs = float(glideslope_deg(traj.position[:-1]).min())
@@ -48,8 +79,10 @@ def _land(
         "xy_velocity_mps": float(math.hypot(v[0], v[1])),
         "z_velocity_mps": float(abs(v[2])),
         "fuel_kg": fuel,
-        "landed": True,
-        "success": bool(np.linalg.norm(r) < c.r_lim_m and np.linalg.norm(v) < c.v_lim_mps),
+        "landed": landed,
+        "success": bool(
+            landed and np.linalg.norm(r) < c.r_lim_m and np.linalg.norm(v) < c.v_lim_mps
+        ),
         "min_glideslope_deg": min_gs,
         "glideslope_ok": min_gs >= c.gs_lim_deg - 1e-6,
         "status": traj.status,
@@ -92,7 +125,7 @@ def terminal_descent(
             "xy_velocity_mps": float(math.hypot(velocity[0], velocity[1])),
             "z_velocity_mps": abs(vz),
             "fuel_kg": 0.0,
-            "landed": True,
+            "landed": True,  # no thrust: it falls until r_z = 0
             "success": False,
             "min_glideslope_deg": math.nan,
             "glideslope_ok": False,

@@ -33,10 +33,16 @@ def demo_file(tmp_path):
     return save_demonstrations(tmp_path / "demos.npz", synthetic_demos(config), config)
 
 
-def slow_descent_env() -> EnvConfig:
+def slow_descent_env(push_z_n: float = -80.0) -> EnvConfig:
     """Episodes that start 25 m up, sinking slowly, with a 10 m hand-over: with half
     thrust every episode reaches the 10 m band at about 5 m/s, slow enough for 12 kN to
-    stop (6.8 m/s would not be)."""
+    stop (6.8 m/s would not be).
+
+    Horizontal disturbances are random; the vertical one is a constant ``push_z_n`` the
+    optimiser does not know about. Its plan ends at r_z = 0 with v = 0, so a downward push
+    (< 0) makes every open-loop terminal descent touch down before the plan ends (landed)
+    and an upward one leaves every lander above the ground when the plan ends (not landed).
+    """
     return make_config(
         "disturbed",
         handover_altitude_m=10.0,
@@ -45,4 +51,6 @@ def slow_descent_env() -> EnvConfig:
         init_position_std_m=0.5,
         init_velocity_mean_mps=(0.0, 0.0, -2.0),
         init_velocity_std_mps=0.2,
+        disturbance_mean_n=(0.0, 0.0, push_z_n),
+        disturbance_std_n=(100.0, 100.0, 0.0),
     )

@@ -188,7 +188,11 @@ def test_online_test_episodes_with_the_terminal_descent():
     agents, _ = _agents()
     env = slow_descent_env()
     frame = run_online(agents, env, 1, env_seeds=[1, 2], terminal_descent=True)
-    assert frame["landed"].all() and frame["guidance_status"].notna().all()
+    # These barely trained agents reach the hand-over too fast for 12 kN to stop: no plan
+    # exists, and the lander falls freely to the ground (landed, at over 5 m/s, no success).
+    assert (frame["guidance_status"] == "infeasible").all()
+    assert frame["landed"].all() and (frame["z_velocity_mps"] > 5.0).all()
+    assert not frame["success"].any()
     tables = agent_test_tables(frame)
     assert set(tables) == {0, 1} and "fuel (kg)" in tables[0].index
     with pytest.raises(ValueError, match="handover"):

@@ -60,16 +60,21 @@ def test_lander_train_writes_outputs_and_resumes(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    ("seeds", "ok"), [("0-3", True), ("1,4,9", True), ("x", False), ("1,1", False)]
+    ("seeds", "expected"),
+    [("0-3", [0, 1, 2, 3]), ("1,4,9", [1, 4, 9]), ("0-2,10", [0, 1, 2, 10]), ("7", [7])],
 )
-def test_seed_parsing(seeds, ok):
+def test_seed_parsing(seeds, expected):
     from studies.train_cmd import parse_seeds
 
-    if ok:
-        assert len(parse_seeds(seeds)) in (3, 4)
-    else:
-        with pytest.raises(ValueError, match="--seeds"):
-            parse_seeds(seeds)
+    assert parse_seeds(seeds) == expected
+
+
+@pytest.mark.parametrize("seeds", ["x", "1,1", "0-3,2", "", "1,", "3-1", "a-b"])
+def test_bad_seeds_are_refused(seeds):
+    from studies.train_cmd import parse_seeds
+
+    with pytest.raises(ValueError, match="--seeds"):
+        parse_seeds(seeds)
 
 
 @pytest.mark.slow
@@ -90,7 +95,13 @@ def test_evaluation_with_the_terminal_descent():
     _, frame = evaluate(half_thrust, 4, config=env, seed=1, terminal_descent=True)
     assert (frame["guidance_status"] == "optimal").all()
     assert frame["landed"].all() and (frame["z_velocity_mps"] < 1.0).all()
+    assert frame["success"].all()
     _, plain = evaluate(half_thrust, 4, config=env, seed=1)
     assert (frame["fuel_kg"] > plain["fuel_kg"]).all()  # both phases counted
+    _, pushed_up = evaluate(
+        half_thrust, 4, config=slow_descent_env(push_z_n=80.0), seed=1, terminal_descent=True
+    )
+    assert (pushed_up["guidance_status"] == "optimal").all()
+    assert not pushed_up["landed"].any() and not pushed_up["success"].any()
     with pytest.raises(ValueError, match="handover"):
         evaluate(half_thrust, 2, config=make_config("nominal"), terminal_descent=True)

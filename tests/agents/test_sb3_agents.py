@@ -122,14 +122,28 @@ def test_spec_env_id_must_fit_the_agent():
         parse_spec({**spec, "env": {}, "search_space_fn": "sample_sac_params"})
 
 
-def test_ppo_on_our_vector_env():
+def test_ppo_trains_on_our_vector_env_by_default():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.sb3_agents import EpisodeRecorder, _callback, make_model
     from agents.sb3_vec import LanderVecEnv
 
-    config = SMALL_PPO.replace(n_envs=4, vec_env="lander")
-    result = train_sb3("ppo", config, make_config("nominal"), [1], 6)
-    assert len(result.episodes) == 6 and result.episodes["landed"].any()
-    vec = LanderVecEnv(make_config("nominal"), [0, 1])
-    obs = vec.reset()
-    assert obs.shape == (2, 5)
+    env = make_config("nominal")
+    config = SMALL_PPO.replace(n_envs=4)
+    assert config.vec_env == "lander"  # the default
+    model = make_model("ppo", config, env, 1)
+    assert type(model.get_env()) is LanderVecEnv and model.n_envs == 4
+    assert model.get_env().num_envs == 4
+    recorder = EpisodeRecorder(1, 8)
+    model.learn(total_timesteps=8 * env.max_steps, callback=_callback(recorder))
+    assert len(recorder.rows) >= 8 and set(recorder.envs) == {0, 1, 2, 3}
+    assert [r["episode"] for r in recorder.rows[:8]] == list(range(1, 9))
+    sb3 = make_model("ppo", SMALL_PPO.replace(n_envs=2, vec_env="sb3"), env, 1)
+    assert type(sb3.get_env()) is DummyVecEnv and sb3.n_envs == 2
+    result = train_sb3("ppo", config, env, [1], 6)
+    assert list(result.episodes["episode"]) == [1, 2, 3, 4, 5, 6]
+    assert type(result.models[0].get_env()) is LanderVecEnv
+    vec = LanderVecEnv(env, [0, 1])
+    assert vec.reset().shape == (2, 5)
     with pytest.raises(AgentConfigError, match="vec_env"):
         SMALL_PPO.replace(vec_env="ray")

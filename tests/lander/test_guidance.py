@@ -166,3 +166,25 @@ def test_terminal_descent_and_open_loop_baseline():
     base = open_loop_baseline(3, make_config("disturbed"), seed=2)
     assert len(base) == 3 and (base["status"] == "optimal").all()
     assert (base["xy_position_m"] < 50).all()
+
+
+def test_terminal_descent_lands_only_when_it_reaches_the_ground():
+    # The plan ends at r_z = 0 with v = 0; a constant vertical force it does not know about
+    # moves the open-loop flight below the ground (touchdown, like the env: the flight
+    # stops there) or leaves the lander above the ground when the plan ends (not landed).
+    # The commanded thrust does not depend on the disturbance, so the whole plan burns the
+    # same fuel either way: stopping at touchdown burns less.
+    def land(push_z_n: float) -> dict:
+        env = make_config(
+            "disturbed",
+            handover_altitude_m=10.0,
+            disturbance_mean_n=(0.0, 0.0, push_z_n),
+            disturbance_std_n=(0.0, 0.0, 0.0),
+        )
+        return terminal_descent(np.array([1.0, 2.0, 9.0]), np.array([0.3, -0.2, -2.0]), 1700.0, env)
+
+    down, up = land(-80.0), land(80.0)
+    assert down["status"] == up["status"] == "optimal"
+    assert down["landed"] is True and down["success"] is True
+    assert up["landed"] is False and up["success"] is False
+    assert down["fuel_kg"] < up["fuel_kg"]

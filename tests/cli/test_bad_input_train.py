@@ -1,0 +1,58 @@
+"""Bad input for ``lander train`` and ``lander demos``: exit 2, one line, nothing written."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.cli.helpers import run_main, tree_state
+
+TINY = ["--episodes", "1", "--seeds", "0", "--test-episodes", "0"]
+TRAIN = ["train", "--out", "run", *TINY]
+
+CASES = [
+    (["train", "--out", "run", "--checkpoint-every", "0", *TINY], "--checkpoint-every"),
+    (["train", "--out", "afile", *TINY], "afile exists and is not a folder"),
+    (["train", "--out", "run", "--episodes", "0"], "--episodes"),
+    (["train", "--out", "run", "--episodes", "-1"], "--episodes"),
+    (["train", "--out", "run", "--test-episodes", "-1"], "--test-episodes"),
+    (["train", "--out", "run", "--threads", "0"], "--threads"),
+    ([*TRAIN, "--seeds", "0-x"], "--seeds"),
+    ([*TRAIN, "--seeds", ""], "--seeds"),
+    ([*TRAIN, "--seeds", "1,1"], "--seeds"),
+    ([*TRAIN, "--seeds", "-3"], "--seeds"),
+    ([*TRAIN, "--agent", "foo=1"], "unknown DQN field(s) ['foo']; allowed: ['batch_size'"),
+    ([*TRAIN, "--agent", "lr=abc"], "lr = 'abc'"),
+    ([*TRAIN, "--agent", "gamma=abc"], "gamma = 'abc' has the wrong type"),
+    ([*TRAIN, "--agent", "nokey"], "--agent 'nokey': expected KEY=VALUE"),
+    ([*TRAIN, "--env", "foo=1"], "unknown environment field(s) ['foo']"),
+    ([*TRAIN, "--demos", "missing.npz"], "missing.npz: no such file"),
+    ([*TRAIN, "--state", "bad"], "--state"),
+    ([*TRAIN, "--env-id", "lander/PoweredDescentContinuous-v0"], "needs lander/PoweredDescent-v0"),
+    ([*TRAIN, "--resume"], "--resume: run holds no checkpoint"),
+    ([*TRAIN, "--preset", "nope"], "--preset"),
+    ([*TRAIN, "--preset", "sb3-dqn", "--agent", "foo=1"], "unknown SB3 DQN field(s) ['foo']"),
+    ([*TRAIN, "--preset", "ppo-default", "--agent", "foo=1"], "unknown PPO field(s) ['foo']"),
+    ([*TRAIN, "--preset", "ppo-default", "--agent", "n_envs=0"], "n_envs"),
+    ([*TRAIN, "--preset", "ppo-default", "--resume"], "cannot be resumed"),
+    ([*TRAIN, "--preset", "ppo-default", "--demos", "demos.npz"], "--demos"),
+    (["demos", "--fit-target-velocity", "--degrees", "a,b"], "--degrees 'a,b'"),
+    (["demos", "--fit-target-velocity", "--degrees", "2,3"], "--degrees '2,3'"),
+    (["demos", "--nodes", "0"], "--nodes"),
+    (["demos", "--out", "afolder"], "afolder is a folder"),
+    (["demos", "--state", "bad"], "--state"),
+]
+
+
+@pytest.mark.parametrize(("argv", "fragment"), CASES, ids=[" ".join(a) for a, _ in CASES])
+def test_bad_input_is_one_line_and_changes_nothing(argv, fragment, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "afolder").mkdir()
+    (tmp_path / "demos.npz").write_bytes(b"not checked before the agent")
+    before = tree_state(tmp_path)
+    outcome = run_main(argv, capsys)
+    assert outcome.code == 2, outcome.err
+    assert len(outcome.error_lines) == 1, outcome.err
+    assert fragment in outcome.error_lines[0]
+    assert "Traceback" not in outcome.err
+    assert tree_state(tmp_path) == before

@@ -1,0 +1,105 @@
+"""``lander train`` as users run it: one writer per folder, damaged checkpoints, --resume."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from tests.cli.helpers import run_main
+
+ARGS = [
+    "--preset",
+    "untuned",
+    "--seeds",
+    "0-1",
+    "--test-episodes",
+    "0",
+    "--agent",
+    "batch_size=16",
+    "--agent",
+    "hidden=[16,16]",
+]
+
+
+def _train(out: Path, episodes: int, *extra: str) -> list[str]:
+    return ["train", "--out", str(out), "--episodes", str(episodes), *ARGS, *extra]
+
+
+def test_a_second_writer_is_refused_while_the_first_runs(tmp_path):
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
+    cmd = [sys.executable, "-m", "studies.cli"]
+    first = subprocess.Popen(
+        [*cmd, *_train(out, 200, "--threads", "1")],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / ".lock").is_file() or not (out / ".lock").read_text():
+            assert first.poll() is None and time.monotonic() < deadline, first.stderr
+            time.sleep(0.1)
+        second = subprocess.run(
+            [*cmd, *_train(out, 2)], env=env, capture_output=True, text=True, timeout=120
+        )
+        assert first.poll() is None  # the first still runs: the refusal was the lock's
+    finally:
+        first.kill()
+        first.wait()
+    assert second.returncode == 2
+    lines = [ln for ln in second.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, second.stderr
+    assert f"{out} is in use by pid {first.pid} (lander train started at " in lines[0]
+    assert not (out / "episodes.parquet").exists()
+    # Once the first is gone (killed: its lock goes with it), the folder can be written.
+    third = subprocess.run([*cmd, *_train(out, 2)], env=env, capture_output=True, text=True)
+    assert third.returncode == 0, third.stderr
+    assert len(pd.read_parquet(out / "episodes.parquet")) == 4
+
+
+def test_a_damaged_checkpoint_falls_back_to_the_previous_one(tmp_path, capsys):
+    whole = tmp_path / "whole"
+    assert run_main(_train(whole, 3), capsys).code == 0
+    reference = pd.read_parquet(whole / "episodes.parquet")
+
+    out = tmp_path / "run"
+    # Checkpoints every 40 steps: at least two are written, so a previous one exists.
+    assert run_main(_train(out, 3, "--checkpoint-every", "40"), capsys).code == 0
+    assert (out / "checkpoint.prev.pt").is_file()
+    (out / "episodes.parquet").unlink()
+    latest = out / "checkpoint.pt"
+    latest.write_bytes(latest.read_bytes()[: latest.stat().st_size // 2])  # truncated
+    outcome = run_main([*_train(out, 3), "--resume"], capsys)
+    assert outcome.code == 0, outcome.err
+    assert "checkpoint.pt is damaged" in outcome.err
+    assert "resuming from the previous checkpoint" in outcome.err
+    pd.testing.assert_frame_equal(reference, pd.read_parquet(out / "episodes.parquet"))
+
+    # Both damaged: one line, exit 2.
+    for name in ("checkpoint.pt", "checkpoint.prev.pt"):
+        path = out / name
+        path.write_bytes(path.read_bytes()[:100])
+    outcome = run_main([*_train(out, 3), "--resume"], capsys)
+    assert outcome.code == 2 and len(outcome.error_lines) == 1, outcome.err
+    assert "no readable checkpoint" in outcome.error_lines[0]
+    assert "Traceback" not in outcome.err
+
+
+def test_checkpoints_are_written_whole_and_keep_the_previous(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert run_main(_train(out, 2, "--checkpoint-every", "30"), capsys).code == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert "checkpoint.pt" in names and "checkpoint.prev.pt" in names
+    assert not [n for n in names if n.endswith(".tmp")]
+    import torch
+
+    latest = torch.load(out / "checkpoint.pt", weights_only=True)
+    previous = torch.load(out / "checkpoint.prev.pt", weights_only=True)
+    assert previous["global_step"] < latest["global_step"]
