@@ -70,7 +70,8 @@ class PoweredDescentEnv(gym.Env[NDArray[np.float32], Any]):
     ``disturbance`` (the force applied over that step).
 
     ## Version History
-    - v0: initial release (docs/environment.md). ``target_velocity_profile="polynomial"`` (Appendix A,
+    - v0: initial release (docs/environment.md).
+      ``target_velocity_profile="polynomial"`` (Appendix A,
       Eq. A.1 with ``target_velocity_coeffs``, Table A.1 by default) replaces the v_targ
       of Eq. 4.6 in the reward and the shaped observation; the default ``"heuristic"``
       leaves v0's dynamics, reward and observations unchanged.
