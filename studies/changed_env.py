@@ -19,6 +19,7 @@ from mlflow.tracking import MlflowClient
 from lander.config import SCENARIOS
 from studies.eqlm_grid import SUMMARY_KEYS, GridSpec, build_agents, summarise
 from studies.errors import StudyError
+from studies.stores import mask_url, open_tracking
 
 
 def changed_env_study(
@@ -32,17 +33,27 @@ def changed_env_study(
     terminal_descent: bool = False,
 ) -> pd.DataFrame:
     """Rows (mode, n_ep, seed, summary statistics); mode ``offline``, ``online`` and, with
-    the terminal descent, ``open_loop`` (the full optimal trajectories)."""
+    the terminal descent, ``open_loop`` (the full optimal trajectories).
+
+    Only reads the grid's store (opened with ``create=False``): a missing store or grid
+    is a one-line :class:`StudyError` before any training.
+    """
     from agents.eqlm_agent import run_online
 
-    client = MlflowClient(tracking_uri)
+    client: MlflowClient = open_tracking(tracking_uri, create=False)
     exp = client.get_experiment_by_name(grid.name)
     if exp is None:
-        raise StudyError(f"no grid experiment {grid.name!r} in {tracking_uri}: run the grid first")
-    found = client.search_runs(
-        [exp.experiment_id],
-        (f"tags.`lander.kind` = 'pretrain' and tags.`lander.pretrain` = '{pretrain}'"),
-    )
+        raise StudyError(
+            f"no grid experiment {grid.name!r} in {mask_url(tracking_uri)}: run the grid first"
+        )
+    found = [
+        r
+        for r in client.search_runs(
+            [exp.experiment_id],
+            f"tags.`lander.kind` = 'pretrain' and tags.`lander.pretrain` = '{pretrain}'",
+        )
+        if r.info.status == "FINISHED"
+    ]
     if not found:
         raise StudyError(f"grid {grid.name!r} has no finished pretraining run {pretrain}")
     run_id = found[0].info.run_id

@@ -15,6 +15,7 @@ from __future__ import annotations
 import tempfile
 import time
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -24,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from studies.errors import StudyError
 from studies.spec import SpecError, _format_errors
+from studies.stores import open_tracking
 
 SUMMARY_KEYS = ("xy_position_m", "xy_velocity_mps", "z_velocity_mps", "fuel_kg")
 
@@ -94,17 +96,46 @@ def parse_grid_spec(data: dict[str, Any], source: str = "<spec>") -> GridSpec:
     return spec
 
 
-def load_grid_spec(path: Path) -> GridSpec:
-    return parse_grid_spec(tomllib.loads(path.read_text()), str(path))
+def load_grid_spec(path: str | Path) -> GridSpec:
+    """Read and validate an eqlm-grid spec; errors name the file and the field."""
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"{path}: no such spec file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    return parse_grid_spec(data, str(path))
 
 
 # ------------------------------------------------------------------------ tasks
 
 
+class EpisodeCounter:
+    """A Ray actor the pretraining task reports its episodes to (the driver's progress)."""
+
+    def __init__(self) -> None:
+        self.episodes = 0
+
+    def set(self, episodes: int) -> None:
+        self.episodes = episodes
+
+    def get(self) -> int:
+        return self.episodes
+
+
 def pretrain_task(
-    spec: dict[str, Any], runs: list[int], tracking_uri: str, experiment_id: str
+    spec: dict[str, Any],
+    runs: list[int],
+    tracking_uri: str,
+    experiment_id: str,
+    counter: Any = None,
 ) -> dict[int, str]:
-    """Train pretraining runs ``runs`` as one batch; one MLflow run each; returns ids."""
+    """Train pretraining runs ``runs`` as one batch; one MLflow run each; returns ids.
+
+    ``counter`` (an :class:`EpisodeCounter` actor) is told the episodes finished so far,
+    summed over the runs, while they train.
+    """
     import torch
 
     from agents.config import get_preset
@@ -121,7 +152,13 @@ def pretrain_task(
     if demos is None and config.k_demo > 0:
         config = config.replace(k_demo=0)
     trainer = DQNTrainer(config, env, runs, p.episodes, demos)
-    trainer.run()
+
+    def report(t: DQNTrainer, steps_per_s: float) -> None:
+        if counter is not None:
+            counter.set.remote(sum(min(n, p.episodes) for n in t.episode_count))
+
+    trainer.run(progress=report, progress_every_steps=200)
+    report(trainer, 0.0)
     result = trainer.result()
     client = MlflowClient(tracking_uri)
     ids = {}
@@ -279,12 +316,62 @@ def _finished(client: MlflowClient, eid: str, kind: str) -> list[Any]:
     ]
 
 
+def _pretrain(
+    data: dict[str, Any],
+    missing: list[int],
+    tracking_uri: str,
+    eid: str,
+    spec: GridSpec,
+    progress: Progress | None,
+) -> dict[int, str]:
+    """Train the missing pretraining runs in one Ray task, reporting episodes as they go."""
+    import ray
+
+    total = len(missing) * spec.pretrain.episodes
+    remote = ray.remote(num_cpus=spec.threads_per_task, max_retries=0)(pretrain_task)
+    if progress is None:
+        return dict(ray.get(remote.remote(data, missing, tracking_uri, eid)))
+    progress("pretrain", 0, total)
+    actor: Any = ray.remote(num_cpus=0)(EpisodeCounter)
+    counter: Any = actor.remote()
+    try:
+        ref = remote.remote(data, missing, tracking_uri, eid, counter)
+        while True:
+            ready, _ = ray.wait([ref], timeout=1.0)
+            progress("pretrain", int(ray.get(counter.get.remote())), total)
+            if ready:
+                ids: dict[int, str] = ray.get(ref)
+                progress("pretrain", total, total)
+                return ids
+    finally:
+        ray.kill(counter)
+
+
+Progress = Callable[[str, int, int], None]
+"""``progress(phase, done, total)``: phase ``"pretrain"`` counts pretraining episodes
+(summed over the runs being trained), phase ``"cells"`` counts finished cells."""
+
+
+def check_refine(spec: GridSpec, refine: tuple[int, int] | None, extra_seeds: int) -> None:
+    """Raise a one-line :class:`StudyError` unless ``refine`` names a cell of the grid."""
+    if refine is None:
+        return
+    p, i = refine
+    if not (0 <= p < spec.pretrain.runs and 0 <= i < spec.inits):
+        raise StudyError(
+            f"--refine {p},{i}: no such (pretrain, init) pair in grid {spec.name!r}; "
+            f"pretrain in 0..{spec.pretrain.runs - 1}, init in 0..{spec.inits - 1}"
+        )
+    if extra_seeds < 1:
+        raise StudyError(f"--extra-seeds {extra_seeds}: must be >= 1")
+
+
 def run_grid(
     spec: GridSpec,
     tracking_uri: str,
     root: Path,
     ray_address: str | None = None,
-    progress: Any = None,
+    progress: Progress | None = None,
     refine: tuple[int, int] | None = None,
     extra_seeds: int = 32,
 ) -> dict[str, Any]:
@@ -295,8 +382,9 @@ def run_grid(
     """
     import ray
 
-    from studies.engine import ensure_ray, open_tracking
+    from studies.engine import ensure_ray
 
+    check_refine(spec, refine, extra_seeds)
     if spec.pretrain.demos is not None and not Path(spec.pretrain.demos).is_file():
         raise StudyError(f"pretrain.demos = {spec.pretrain.demos!r} does not exist")
     client = open_tracking(tracking_uri)
@@ -319,10 +407,8 @@ def run_grid(
         for r in _finished(client, eid, "pretrain")
     }
     missing = [p for p in range(spec.pretrain.runs) if p not in pre_ids]
-    remote_pre = ray.remote(num_cpus=spec.threads_per_task, max_retries=0)(pretrain_task)
     if missing:
-        new_ids: dict[int, str] = ray.get(remote_pre.remote(data, missing, tracking_uri, eid))
-        pre_ids.update(new_ids)
+        pre_ids.update(_pretrain(data, missing, tracking_uri, eid, spec, progress))
     init_ids: dict[tuple[int, int], str] = {}
     for r in client.search_runs([eid], "tags.`lander.kind` = 'init'", max_results=50_000):
         init_ids[(int(r.data.tags["lander.pretrain"]), int(r.data.tags["lander.init"]))] = (
@@ -360,11 +446,6 @@ def run_grid(
         for s in range(spec.seeds)
     }
     if refine is not None:
-        if refine not in init_ids:
-            raise StudyError(
-                f"refine = {refine}: no such (pretrain, init) pair; pretrain in "
-                f"0..{spec.pretrain.runs - 1}, init in 0..{spec.inits - 1}"
-            )
         wanted |= {(*refine, s) for s in range(spec.seeds, spec.seeds + extra_seeds)}
     for p in range(spec.pretrain.runs):
         todo = [
@@ -384,11 +465,13 @@ def run_grid(
                 )
             )
     ran = 0
+    if progress is not None:
+        progress("cells", len(done & wanted), len(wanted))
     while refs:
         ready, refs = ray.wait(refs, num_returns=1)
         ran += int(ray.get(ready[0]))
         if progress is not None:
-            progress(len(done & wanted) + ran, len(wanted))
+            progress("cells", len(done & wanted) + ran, len(wanted))
     total = len(_finished(client, eid, "cell"))
     return {
         "experiment_id": eid,
@@ -399,4 +482,11 @@ def run_grid(
     }
 
 
-__all__ = ["GridSpec", "load_grid_spec", "parse_grid_spec", "run_grid"]
+__all__ = [
+    "EpisodeCounter",
+    "GridSpec",
+    "check_refine",
+    "load_grid_spec",
+    "parse_grid_spec",
+    "run_grid",
+]

@@ -18,8 +18,14 @@ def _ray(local_ray):
 def test_reduced_grid_records_every_run_and_resumes_without_duplicates(tmp_path):
     spec = load_grid_spec(bundled_spec("eqlm-grid-reduced.toml"))
     uri = f"sqlite:///{tmp_path}/mlflow.db"
-    result = run_grid(spec, uri, tmp_path)
+    calls: list[tuple[str, int, int]] = []
+    result = run_grid(spec, uri, tmp_path, progress=lambda *a: calls.append(a))
     assert result["cells_finished"] == 8 and result["pretrain_runs"] == 2
+    # Progress: pretraining episodes (2 runs x 3 episodes) first, then the 8 cells.
+    phases = [c[0] for c in calls]
+    assert phases == sorted(phases, key=["pretrain", "cells"].index)
+    assert calls[0] == ("pretrain", 0, 6) and ("pretrain", 6, 6) in calls
+    assert calls[-1] == ("cells", 8, 8)
     client = MlflowClient(uri)
     eid = result["experiment_id"]
     mlflow.set_tracking_uri(uri)

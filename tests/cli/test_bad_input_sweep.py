@@ -1,0 +1,134 @@
+"""Bad input to ``lander sweep``, ``quickstart``, ``export``, ``changed-env`` and ``ui``.
+
+Each case: exit status 2, exactly one error line on stderr naming the option or spec
+field, no traceback, nothing created or changed in the working folder, within seconds
+(no case starts Ray or a server: validation comes first).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.cli.helpers import run_main, tree_state
+
+SPECS = Path(__file__).parent / "specs"
+TPE = str(SPECS / "b-tpe-tiny.toml")
+GRID = str(SPECS / "b-grid-tiny.toml")
+MALFORMED = str(SPECS / "b-malformed.toml")
+UNKNOWN_FIELD = str(SPECS / "b-unknown-field.toml")
+CHANGED = ["changed-env", GRID, "--pretrain", "0", "--init", "0", "--out", "out"]
+
+CASES: list[tuple[list[str], str]] = [
+    # sweep / quickstart: trial counts
+    (["sweep", TPE, "--n-trials", "-1"], "--n-trials"),
+    (["sweep", TPE, "--n-trials", "0"], "--n-trials"),
+    (["sweep", TPE, "--n-trials", "many"], "--n-trials"),
+    (["quickstart", "--n-trials", "0"], "--n-trials"),
+    # stores and Ray
+    (["sweep", TPE, "--tracking-uri", "bogus://x"], "unknown scheme 'bogus'"),
+    (["quickstart", "--tracking-uri", "bogus://x"], "--tracking-uri"),
+    (["sweep", TPE, "--tracking-uri", "http://127.0.0.1:9"], "127.0.0.1:9"),
+    (["sweep", TPE, "--storage", "foo://x"], "--storage 'foo://x': unknown scheme 'foo'"),
+    (["sweep", TPE, "--storage", "postgresql://u:secret@127.0.0.1:9/db"], "127.0.0.1:9"),
+    (["sweep", TPE, "--storage", "journal:"], "--storage"),
+    (["sweep", TPE, "--ray-address", "127.0.0.1:9"], "--ray-address 127.0.0.1:9"),
+    (["sweep", TPE, "--ray-address", "nohost"], "--ray-address"),
+    (["sweep", GRID, "--ray-address", "127.0.0.1:9"], "--ray-address"),
+    (["sweep", GRID, "--tracking-uri", "bogus://x"], "unknown scheme 'bogus'"),
+    (["sweep", GRID, "--tracking-uri", "http://127.0.0.1:9"], "127.0.0.1:9"),
+    # spec files
+    (["sweep", MALFORMED], "b-malformed.toml: not valid TOML"),
+    (["sweep", "nope.toml"], "nope.toml: no such spec file"),
+    (["sweep", UNKNOWN_FIELD], "b-unknown-field.toml: bogus_field"),
+    # grid-only options
+    (["sweep", GRID, "--refine", "a,b"], "--refine"),
+    (["sweep", GRID, "--refine", "1"], "--refine"),
+    (["sweep", GRID, "--refine", "2,0"], "--refine 2,0"),
+    (["sweep", GRID, "--refine", "0,2"], "init in 0..1"),
+    (["sweep", GRID, "--refine", "1,1", "--extra-seeds", "0"], "--extra-seeds"),
+    (["sweep", GRID, "--extra-seeds", "2"], "--extra-seeds: needs --refine"),
+    (["sweep", GRID, "--n-trials", "3"], "--n-trials: not used by an eqlm-grid spec"),
+    (["sweep", GRID, "--storage", "sqlite:////tmp/x.db"], "--storage: not used"),
+    (["sweep", TPE, "--refine", "1,1"], "only for an eqlm-grid spec"),
+    (["sweep", TPE, "--refine", "1,1", "--extra-seeds", "2"], "only for an eqlm-grid spec"),
+    # export
+    (["export", "nope"], "--root: storage sqlite:"),
+    (["export", "nope", "--storage", "journal:missing.log"], "no such journal file"),
+    (["export", "nope", "--out", "."], "--out"),
+    (["export", "nope", "--plot", "."], "--plot"),
+    (["export", "nope", "--format", "xls"], "--format"),
+    # ui
+    (["ui", "--port", "0"], "--port"),
+    (["ui", "--port", "70000"], "--port"),
+    (["ui", "--port", "x"], "--port"),
+    (["ui", "--workers", "0"], "--workers"),
+    (["ui"], "no such database file"),
+    (["ui", "--tracking-uri", "bogus://x"], "unknown scheme 'bogus'"),
+    (["ui", "--tracking-uri", "http://127.0.0.1:9"], "127.0.0.1:9"),
+    # changed-env
+    ([*CHANGED, "--pretrain", "2"], "--pretrain 2"),
+    ([*CHANGED, "--pretrain", "-1"], "--pretrain"),
+    ([*CHANGED, "--init", "2"], "--init 2"),
+    ([*CHANGED, "--seeds", "0"], "--seeds"),
+    ([*CHANGED, "--max-exponent", "0"], "--max-exponent"),
+    ([*CHANGED, "--test-episodes", "-1"], "--test-episodes"),
+    ([*CHANGED, "--test-episodes", "0"], "--test-episodes"),
+    ([*CHANGED, "--out", GRID], "--out"),
+    (CHANGED, "--root: tracking URI sqlite:"),
+    ([*CHANGED, "--tracking-uri", "bogus://x"], "--tracking-uri: tracking URI 'bogus://x'"),
+    (
+        ["changed-env", TPE, "--pretrain", "0", "--init", "0", "--out", "o"],
+        "needs an eqlm-grid spec",
+    ),
+    (["changed-env", "nope.toml", "--pretrain", "0", "--init", "0", "--out", "o"], "nope.toml"),
+]
+
+
+def _id(case: tuple[list[str], str]) -> str:
+    argv = [Path(a).name if a.startswith("/") else a for a in case[0]]
+    return " ".join(argv)
+
+
+def _check(argv: list[str], fragment: str, folder: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    before = tree_state(folder)
+    t0 = time.monotonic()
+    outcome = run_main(argv, capsys)
+    elapsed = time.monotonic() - t0
+    assert outcome.code == 2, (outcome.code, outcome.err)
+    assert len(outcome.error_lines) == 1, outcome.err
+    assert fragment in outcome.error_lines[0], outcome.error_lines
+    assert "Traceback" not in outcome.err
+    assert tree_state(folder) == before
+    assert elapsed < 30.0, f"took {elapsed:.1f} s"  # a hang (MLflow retries) is minutes
+    return outcome.error_lines[0]
+
+
+@pytest.mark.parametrize(("argv", "fragment"), CASES, ids=[_id(c) for c in CASES])
+def test_bad_input_is_one_line_and_changes_nothing(
+    argv: list[str],
+    fragment: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    line = _check(argv, fragment, tmp_path, capsys)
+    assert "secret" not in line  # a password is never shown
+
+
+def test_export_of_an_unknown_study_lists_the_studies(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import optuna
+
+    monkeypatch.chdir(tmp_path)
+    url = f"sqlite:///{tmp_path / 'runs' / 'optuna.db'}"
+    (tmp_path / "runs").mkdir()
+    optuna.create_study(study_name="alpha", storage=url)
+    optuna.create_study(study_name="beta", storage=url)
+    line = _check(["export", "nope"], "study 'nope' is not in", tmp_path, capsys)
+    assert line.endswith("studies there: alpha, beta")
