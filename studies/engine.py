@@ -6,7 +6,9 @@ trained as one batch). It keeps ``trials_in_flight`` trials running, and when al
 a trial are back it reduces the seed losses to the trial loss (upper end of the bootstrap
 CI), tells Optuna, and closes the parent run. Running the same command again resumes:
 finished trials are kept; trials a killed driver left RUNNING are failed, marked
-``interrupted`` and their parameters re-enqueued, so nothing counts twice.
+``interrupted`` and their parameters re-enqueued, so nothing counts twice. A driver holds
+the study's lease (studies/driver_lease.py) while it runs, so a second driver on the same
+study is refused instead of failing the first one's trials.
 """
 
 from __future__ import annotations
@@ -14,20 +16,31 @@ from __future__ import annotations
 import dataclasses
 import os
 import socket
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import optuna
 from mlflow.entities import Metric, Param
+from optuna.exceptions import UpdateFinishedTrialError
 from optuna.trial import FrozenTrial, TrialState
 
+from studies.driver_lease import HEARTBEAT_S, Lease, check_free
 from studies.errors import StudyError
 from studies.losses import bootstrap_random_state, trial_loss
 from studies.spec import StudySpec
-from studies.stores import default_storage, default_tracking_uri, open_storage, open_tracking
+from studies.stores import (
+    default_storage,
+    default_tracking_uri,
+    mask_url,
+    open_storage,
+    open_tracking,
+)
 from studies.worker import SeedTask, SeedTaskResult, train_seed_batch
 
 
@@ -59,8 +72,12 @@ class SweepSummary:
     finished: int
     best_value: float | None
     best_params: dict[str, Any] = field(default_factory=dict)
+    stopped: str | None = None
+    """Why the study ended before its trial count (e.g. no unseen configuration left)."""
 
 
+#: How often a trial asked again when the sampler proposes a finished configuration.
+MAX_REASKS = 10
 # ----------------------------------------------------------------------- storages
 
 
@@ -81,10 +98,16 @@ def ensure_ray(address: str | None) -> None:
         _probe(address)
         kwargs = {"address": address}
     try:
-        ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
+        context = ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
     except Exception as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise StudyError(f"cannot reach Ray at {address!r}: {first}") from None
+    if kwargs["address"] == "local":  # a Ray we started: clean it up if we are killed
+        session_dir = (getattr(context, "address_info", None) or {}).get("session_dir")
+        if session_dir:
+            from studies.ray_reaper import start_reaper
+
+            start_reaper(os.getpid(), str(session_dir))
 
 
 def _probe(address: str) -> None:
@@ -102,12 +125,22 @@ def _probe(address: str) -> None:
 # ------------------------------------------------------------------------ samplers
 
 
-def make_sampler(spec: StudySpec) -> optuna.samplers.BaseSampler:
+def sampler_seed(spec_seed: int, n_trials_stored: int) -> int:
+    """The sampler's seed for a driver that finds ``n_trials_stored`` trials in the study.
+
+    A fresh seed per resume, so that a resumed study does not replay the start-up draws
+    of the first run; the same on every rerun from the same state (deterministic).
+    """
+    state = np.random.SeedSequence([spec_seed, n_trials_stored]).generate_state(1)
+    return int(state[0])
+
+
+def make_sampler(spec: StudySpec, n_trials_stored: int = 0) -> optuna.samplers.BaseSampler:
     if spec.kind == "grid":
         return optuna.samplers.GridSampler(dict(spec.grid), seed=spec.sampler.seed)
     s = spec.sampler
     return optuna.samplers.TPESampler(
-        seed=s.seed,
+        seed=sampler_seed(s.seed, n_trials_stored),
         multivariate=s.multivariate,
         constant_liar=s.constant_liar,
         n_startup_trials=s.n_startup_trials,
@@ -154,13 +187,32 @@ def _tell(study: optuna.Study, trial: optuna.Trial | int, **kwargs: Any) -> Froz
     return study.get_trials(deepcopy=False)[number]
 
 
+def _set_metric_name(study: optuna.Study, name: str) -> None:
+    """Name the objective (the dashboard shows it instead of "Objective 0")."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.set_metric_names([name])
+
+
 def _finished(trials: list[FrozenTrial]) -> list[FrozenTrial]:
+    """Trials that count: complete, or failed for a reason of their own (not interrupted,
+    not a re-asked duplicate configuration)."""
     return [
         t
         for t in trials
         if t.state == TrialState.COMPLETE
-        or (t.state == TrialState.FAIL and not t.user_attrs.get("interrupted"))
+        or (
+            t.state == TrialState.FAIL
+            and not t.user_attrs.get("interrupted")
+            and "duplicate_of" not in t.user_attrs
+        )
     ]
+
+
+def _key(params: dict[str, Any]) -> str:
+    return repr(sorted(params.items()))
 
 
 @dataclass
@@ -195,21 +247,39 @@ class StudyDriver:
         ensure_ray(self.ray_address)
         self.study = self._load_study()
         self.experiment_id = self._experiment()
+        self.lease: Lease | None = None
+        self.stopped: str | None = None
 
     def _load_study(self) -> optuna.Study:
         names = {s.study_name for s in optuna.get_all_study_summaries(self.storage)}
         fingerprint = self.spec.fingerprint()
+        metric = f"loss_{self.spec.loss}_ci_high"
         if self.spec.name in names:
-            study = optuna.load_study(
-                study_name=self.spec.name, storage=self.storage, sampler=make_sampler(self.spec)
-            )
-            stored = study.user_attrs.get("lander_fingerprint")
-            if stored is not None and stored != fingerprint:
-                diff = sorted(k for k in fingerprint if stored.get(k) != fingerprint[k])
-                raise StudyError(
-                    f"study {self.spec.name!r} in {self.storage_url} was created with other "
-                    f"settings ({', '.join(diff)}); rename the study or restore its spec"
+            stored_trials = len(
+                optuna.load_study(study_name=self.spec.name, storage=self.storage).get_trials(
+                    deepcopy=False
                 )
+            )
+            study = optuna.load_study(
+                study_name=self.spec.name,
+                storage=self.storage,
+                sampler=make_sampler(self.spec, stored_trials),
+            )
+            check_free(study)  # before anything is written
+            stored = study.user_attrs.get("lander_fingerprint")
+            if isinstance(stored, dict):
+                # A study stored by an older version lacks some keys: compare those it has.
+                diff = sorted(k for k in stored if k in fingerprint and stored[k] != fingerprint[k])
+                if diff:
+                    raise StudyError(
+                        f"study {self.spec.name!r} in {mask_url(self.storage_url)} was created "
+                        f"with other settings ({', '.join(diff)}); rename the study or restore "
+                        "its spec"
+                    )
+                if set(fingerprint) - set(stored):
+                    study.set_user_attr("lander_fingerprint", {**fingerprint, **stored})
+            if study.metric_names is None:
+                _set_metric_name(study, metric)
             return study
         study = optuna.create_study(
             study_name=self.spec.name,
@@ -217,6 +287,7 @@ class StudyDriver:
             sampler=make_sampler(self.spec),
             direction="minimize",
         )
+        _set_metric_name(study, metric)
         study.set_user_attr("lander_fingerprint", fingerprint)
         study.set_user_attr("seeds", self.spec.seed_list)
         return study
@@ -268,11 +339,49 @@ class StudyDriver:
 
     # ---------------------------------------------------------------- trials
 
-    def _launch(self) -> _InFlight:
+    def _seen(self) -> dict[str, int]:
+        """Configurations already run (counted trials) or running, by their Optuna params."""
+        trials = self.study.get_trials(deepcopy=False)
+        running = [t for t in trials if t.state == TrialState.RUNNING]
+        return {_key(t.params): t.number for t in _finished(trials) + running}
+
+    def _ask(self) -> tuple[optuna.Trial, dict[str, Any]] | None:
+        """A trial with a configuration not run before (unless the spec allows repeats).
+
+        A proposal that repeats a finished or running trial's parameters is told FAIL with
+        ``duplicate_of`` (it does not count) and the sampler is asked again, at most
+        :data:`MAX_REASKS` times; after that, or when a grid has no point left, the study
+        stops here and ``self.stopped`` says why.
+        """
+        repeats = self.spec.sampler.allow_repeats
+        seen = {} if repeats else self._seen()
+        if self.spec.kind == "grid" and not repeats:
+            size = len({_key(c) for c in _grid_points(self.spec.grid)})
+            if len(seen) >= size:
+                self.stopped = f"all {size} points of the grid have been run"
+                return None
+        for _ in range(MAX_REASKS + 1):
+            trial = self.study.ask()
+            params = suggest(trial, self.spec)
+            first = seen.get(_key(trial.params))
+            if first is None:
+                return trial, params
+            trial.set_user_attr("duplicate_of", first)
+            _tell(self.study, trial, state=TrialState.FAIL)
+        self.stopped = (
+            f"the sampler proposed only configurations already run ({MAX_REASKS + 1} times in "
+            "a row); the search space looks exhausted (set [sampler] allow_repeats = true to "
+            "run configurations again)"
+        )
+        return None
+
+    def _launch(self) -> _InFlight | None:
         import ray
 
-        trial = self.study.ask()
-        params = suggest(trial, self.spec)
+        asked = self._ask()
+        if asked is None:
+            return None
+        trial, params = asked
         agent, env = self.spec.configs(params)
         if hasattr(agent, "hidden"):
             trial.set_user_attr("hidden", list(agent.hidden))
@@ -283,7 +392,7 @@ class StudyDriver:
                 "lander.study": self.spec.name,
                 "lander.trial": str(trial.number),
                 "lander.kind": "trial",
-                "lander.optuna_storage": self.storage_url,
+                "lander.optuna_storage": mask_url(self.storage_url),
             },
         )
         run_id = run.info.run_id
@@ -296,7 +405,10 @@ class StudyDriver:
             "seeds": self.spec.seed_list,
             "loss": self.spec.loss,
         }
-        self.client.log_batch(run_id, params=[Param(k, str(v)[:500]) for k, v in logged.items()])
+        run_params = {k: str(v)[:500] for k, v in logged.items()}
+        batch = [Param(k, v) for k, v in run_params.items()]
+        for start in range(0, len(batch), 100):  # MLflow takes at most 100 params a call
+            self.client.log_batch(run_id, params=batch[start : start + 100])
         par = self.spec.parallel
         remote = ray.remote(num_cpus=par.threads_per_task, max_retries=0)(train_seed_batch)
         seeds = self.spec.seed_list
@@ -319,11 +431,29 @@ class StudyDriver:
                 parent_run_id=run_id,
                 demos=self.spec.demos,
                 test_env=dict(self.spec.test_env),
+                run_params=run_params,
             )
             refs.append(remote.remote(task))
         return _InFlight(trial, run_id, refs)
 
     def _complete(self, job: _InFlight) -> float | None:
+        """Tell the trial's result; a trial no longer RUNNING (another driver failed it) is
+        logged and skipped, never a crash."""
+        try:
+            current = self.study.get_trials(deepcopy=False)[job.trial.number].state
+            if current != TrialState.RUNNING:
+                raise UpdateFinishedTrialError(f"it is {current.name}")
+            return self._tell_result(job)
+        except UpdateFinishedTrialError as exc:
+            print(
+                f"warning: trial {job.trial.number} of study {self.spec.name!r} was finished "
+                f"elsewhere ({str(exc).splitlines()[0] if str(exc) else 'finished'}); "
+                "its result is not recorded",
+                file=sys.stderr,
+            )
+            return None
+
+    def _tell_result(self, job: _InFlight) -> float | None:
         trial, spec = job.trial, self.spec
         seed_losses: dict[int, float] = {}
         diverged: dict[int, int] = {}
@@ -370,6 +500,10 @@ class StudyDriver:
         self.client.set_tag(run_id, "lander.state", t.state.name)
         if "fail_reason" in t.user_attrs:
             self.client.set_tag(run_id, "lander.fail_reason", t.user_attrs["fail_reason"][:5000])
+        with tempfile.TemporaryDirectory() as tmp:
+            summary = Path(tmp) / "trial_summary.md"
+            summary.write_text(trial_summary(self.spec, t))
+            self.client.log_artifact(run_id, str(summary))
         self.client.set_terminated(
             run_id, "FINISHED" if t.state == TrialState.COMPLETE else "FAILED"
         )
@@ -377,20 +511,36 @@ class StudyDriver:
     # ------------------------------------------------------------------ loop
 
     def run(self, progress: Callable[[Progress], None] | None = None) -> SweepSummary:
+
+        self.lease = Lease.acquire(self.study)
+        try:
+            return self._run(progress)
+        finally:
+            self.lease.release()
+
+    def _run(self, progress: Callable[[Progress], None] | None) -> SweepSummary:
         import ray
 
+        assert self.lease is not None
         self.recover()
         inflight: dict[Any, _InFlight] = {}  # ref -> job
         jobs: list[_InFlight] = []
         seeds_done, t0 = 0, time.perf_counter()
         while True:
+            self.lease.refresh()
             done = len(_finished(self.study.get_trials(deepcopy=False)))
             while (
-                len(jobs) < self.spec.parallel.trials_in_flight and done + len(jobs) < self.n_trials
+                self.stopped is None
+                and not self.lease.lost
+                and len(jobs) < self.spec.parallel.trials_in_flight
+                and done + len(jobs) < self.n_trials
             ):
-                job = self._launch()
-                jobs.append(job)
-                inflight.update({ref: job for ref in job.refs})
+                launched = self._launch()
+                if launched is None:
+                    print(f"study {self.spec.name!r} stops: {self.stopped}", file=sys.stderr)
+                    break
+                jobs.append(launched)
+                inflight.update({ref: launched for ref in launched.refs})
             if progress is not None:
                 progress(
                     Progress(
@@ -403,7 +553,7 @@ class StudyDriver:
                 )
             if not jobs:
                 break
-            ready, _ = ray.wait(list(inflight), num_returns=1)
+            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=HEARTBEAT_S)
             for ref in ready:
                 job = inflight.pop(ref)
                 try:
@@ -422,12 +572,13 @@ class StudyDriver:
         best = self._best_trial()
         return SweepSummary(
             self.spec.name,
-            self.storage_url,
-            self.tracking_uri,
+            mask_url(self.storage_url),
+            mask_url(self.tracking_uri),
             self.experiment_id,
             len(finished),
             None if best is None else best.value,
             {} if best is None else dict(best.params),
+            self.stopped,
         )
 
     def _best_trial(self) -> FrozenTrial | None:
@@ -437,6 +588,37 @@ class StudyDriver:
     def _best(self) -> float | None:
         best = self._best_trial()
         return None if best is None else best.value
+
+
+def _grid_points(grid: dict[str, list[Any]]) -> list[dict[str, Any]]:
+    import itertools
+
+    names = list(grid)
+    return [dict(zip(names, values, strict=True)) for values in itertools.product(*grid.values())]
+
+
+def trial_summary(spec: StudySpec, t: FrozenTrial) -> str:
+    """The trial's parent-run artifact: parameters, seed losses, the loss and its CI."""
+    lines = [f"# Study {spec.name!r}, trial {t.number}", "", f"State: {t.state.name}", ""]
+    if "fail_reason" in t.user_attrs:
+        lines += [f"Fail reason: {t.user_attrs['fail_reason']}", ""]
+    lines += ["| parameter | value |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in sorted(t.params.items())]
+    seeds = t.user_attrs.get("seed_losses", {})
+    lines += ["", f"| seed | loss ({spec.loss}) |", "|---|---|"]
+    lines += [f"| {s} | {v:.6g} |" for s, v in seeds.items()]
+    if t.state == TrialState.COMPLETE and t.value is not None:
+        b = spec.bootstrap
+        lines += [
+            "",
+            f"Trial loss (upper end of the {b.confidence:.0%} {b.method} bootstrap CI of the "
+            f"mean seed loss): **{t.value:.6g}**",
+            "",
+            f"Mean {t.user_attrs.get('loss_mean', float('nan')):.6g}, CI "
+            f"[{t.user_attrs.get('loss_ci_low', float('nan')):.6g}, "
+            f"{t.user_attrs.get('loss_ci_high', float('nan')):.6g}]",
+        ]
+    return "\n".join(lines) + "\n"
 
 
 def run_sweep(

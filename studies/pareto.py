@@ -1,4 +1,15 @@
-"""Pareto selection of runs and its tables (thesis Table 6.2).
+"""The Pareto front of an experiment's runs, and its table (thesis Table 6.2 form).
+
+One definition, used by ``lander pareto`` and the HTML report alike:
+
+- which runs count (:func:`counted_runs`): seed runs of COMPLETE trials and finished grid
+  cells; never a run of a failed, diverged or interrupted trial, nor an orphan (a seed run
+  whose parent trial run is not FINISHED);
+- the default objectives (:data:`DEFAULT_OBJECTIVES`, all minimised): mean and max of the
+  terminal xy-position, xy-velocity and z-velocity;
+- the table (:func:`front_table`): the run id, the configuration (trial and seed, or
+  pretraining run, initialisation and seed), then mean and max of each terminal state,
+  sorted by the first objective (ties by run id).
 
 ``pareto_front`` keeps the non-dominated rows: a row is dropped only if another row is at
 least as good on every objective and strictly better on one, so identical rows are all
@@ -9,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -20,6 +32,147 @@ METRIC_LABELS = {
     "z_velocity_mps": ("z-velocity", "m/s"),
     "fuel_kg": ("fuel", "kg"),
 }
+#: Short names accepted by ``--objectives`` (``mean_xy_pos`` = ``mean_xy_position_m``).
+ALIASES = {
+    "xy_pos": "xy_position_m",
+    "xy_vel": "xy_velocity_mps",
+    "z_vel": "z_velocity_mps",
+    "fuel": "fuel_kg",
+}
+#: The objectives of the front unless told otherwise (all minimised).
+DEFAULT_OBJECTIVES = (
+    "mean_xy_position_m",
+    "max_xy_position_m",
+    "mean_xy_velocity_mps",
+    "max_xy_velocity_mps",
+    "mean_z_velocity_mps",
+    "max_z_velocity_mps",
+)
+TABLE_TITLE = "Pareto front (Table 6.2 form)"
+RUN_ID = "Run ID"
+_STATS = ("mean", "max", "min", "std")
+_CONFIG = (("trial", "Trial"), ("pretrain", "Pre. Run"), ("init", "Init. Run"), ("seed", "Seed"))
+
+
+def objective_name(name: str) -> str:
+    """The column of an objective: ``max_z_vel`` -> ``max_z_velocity_mps``."""
+    stat, _, rest = name.strip().partition("_")
+    return f"{stat}_{ALIASES.get(rest, rest)}" if stat in _STATS else name.strip()
+
+
+def parse_objectives(text: str) -> list[str]:
+    """Comma-separated objective names as columns (duplicates dropped, order kept)."""
+    names = [objective_name(o) for o in text.split(",") if o.strip()]
+    return list(dict.fromkeys(names))
+
+
+def column_label(column: str) -> str:
+    """A readable label of a metric column: ``mean_xy_position_m`` -> ``mean xy-position (m)``."""
+    stat, _, rest = column.partition("_")
+    if stat in _STATS and rest in METRIC_LABELS:
+        label, unit = METRIC_LABELS[rest]
+        return f"{stat} {label} ({unit})"
+    if column in METRIC_LABELS:
+        label, unit = METRIC_LABELS[column]
+        return f"{label} ({unit})"
+    return column.replace("_", " ")
+
+
+# ---------------------------------------------------------------- which runs count
+
+
+def _interrupted(tags: dict[str, str]) -> bool:
+    return tags.get("lander.interrupted", "").lower() not in ("", "false", "0")
+
+
+def _search(client: Any, experiment_id: str, query: str) -> list[Any]:
+    from mlflow.exceptions import MlflowException
+
+    runs: list[Any] = []
+    token = None
+    while True:
+        try:
+            page = client.search_runs([experiment_id], query, max_results=5000, page_token=token)
+        except MlflowException as exc:
+            first = str(exc.message).strip().splitlines()
+            raise ValueError(
+                f"--filter: MLflow rejects the query {query!r}: {first[0] if first else exc}"
+            ) from None
+        runs.extend(page)
+        token = page.token
+        if not token:
+            return runs
+
+
+def counted_runs(client: Any, experiment_id: str, filter_string: str | None = None) -> list[Any]:
+    """The runs that results are made of: seed runs of COMPLETE trials and finished cells.
+
+    Left out: runs that did not finish (failed, diverged, killed), runs tagged
+    ``lander.interrupted``, and orphans: seed runs whose parent trial run is not FINISHED
+    (a failed or interrupted trial, or one still running). ``filter_string`` (MLflow
+    filter syntax) narrows the seed and cell runs further.
+
+    Raises:
+        ValueError: for a filter MLflow cannot parse (one line naming ``--filter``).
+    """
+    extra = f" and {filter_string}" if filter_string else ""
+    trials = {
+        r.info.run_id: r for r in _search(client, experiment_id, "tags.`lander.kind` = 'trial'")
+    }
+    out = []
+    for kind in ("seed", "cell"):
+        for run in _search(client, experiment_id, f"tags.`lander.kind` = '{kind}'{extra}"):
+            tags = run.data.tags
+            if run.info.status != "FINISHED" or _interrupted(tags):
+                continue
+            if tags.get("lander.diverged", "").lower() == "true":
+                continue
+            if kind == "seed":
+                parent = trials.get(tags.get("mlflow.parentRunId", ""))
+                if parent is None or parent.info.status != "FINISHED":
+                    continue
+                if _interrupted(parent.data.tags):
+                    continue
+                if parent.data.tags.get("lander.state", "COMPLETE") != "COMPLETE":
+                    continue
+            out.append(run)
+    return out
+
+
+def counted_trials(client: Any, experiment_id: str) -> list[Any]:
+    """The trial runs of COMPLETE trials (FINISHED, not interrupted)."""
+    return [
+        r
+        for r in _search(client, experiment_id, "tags.`lander.kind` = 'trial'")
+        if r.info.status == "FINISHED"
+        and not _interrupted(r.data.tags)
+        and r.data.tags.get("lander.state", "COMPLETE") == "COMPLETE"
+    ]
+
+
+def runs_frame(runs: Sequence[Any]) -> pd.DataFrame:
+    """One row per run: ``run_id``, the configuration tags (``trial``, ``seed``,
+    ``pretrain``, ``init``) and every ``test_*`` metric without its prefix."""
+    rows = []
+    for run in runs:
+        tags = run.data.tags
+        row: dict[str, Any] = {"run_id": run.info.run_id}
+        for tag in ("trial", "pretrain", "init", "seed"):
+            value = tags.get(f"lander.{tag}")
+            if value is not None:
+                row[tag] = int(value) if value.lstrip("-").isdigit() else value
+        for key, value in run.data.metrics.items():
+            if key.startswith("test_"):
+                row[key[len("test_") :]] = value
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def config_label(row: Any) -> str:
+    """A run's configuration in words: ``trial 3`` or ``pretrain 1, init 0``."""
+    if "trial" in row and pd.notna(row["trial"]):
+        return f"trial {row['trial']}"
+    return f"pretrain {row['pretrain']}, init {row['init']}"
 
 
 def pareto_front(
@@ -54,26 +207,33 @@ def pareto_front(
     return front
 
 
-def table_62(front: pd.DataFrame, metrics: Sequence[str] = tuple(METRIC_LABELS)) -> pd.DataFrame:
-    """The front in the form of Table 6.2: Pre. Run, Init. Run, Seed, mean/max per metric."""
-    cols: dict[str, pd.Series] = {}
-    for key, label in (
-        ("pretrain", "Pre. Run"),
-        ("init", "Init. Run"),
-        ("seed", "Seed"),
-        ("trial", "Trial"),
-    ):
-        if key in front.columns:
-            cols[label] = front[key]
-    for metric in metrics:
-        label, unit = METRIC_LABELS.get(metric, (metric, ""))
-        for stat in ("mean", "max"):
-            col = f"{stat}_{metric}"
-            if col in front.columns:
-                cols[f"{stat} {label} ({unit})" if unit else f"{stat} {label}"] = front[col]
-    out = pd.DataFrame(cols)
-    sort = [c for c in out.columns if c.startswith("mean")][:1]
-    return out.sort_values(sort).reset_index(drop=True) if sort else out.reset_index(drop=True)
+def front_table(
+    front: pd.DataFrame,
+    objectives: Sequence[str] = DEFAULT_OBJECTIVES,
+    maximize: Sequence[str] = (),
+) -> pd.DataFrame:
+    """The front as a table: run id, configuration, mean and max of each terminal state
+    (and any other objective), sorted by the first objective (best first), ties by run id.
+    """
+    ordered = front.copy()
+    if objectives and objectives[0] in ordered.columns:
+        ordered = ordered.sort_values(
+            [objectives[0], "run_id"], ascending=[objectives[0] not in maximize, True]
+        )
+    elif "run_id" in ordered.columns:
+        ordered = ordered.sort_values("run_id")
+    cols: dict[str, Any] = {}
+    if "run_id" in ordered.columns:
+        cols[RUN_ID] = ordered["run_id"]
+    for key, label in _CONFIG:
+        if key in ordered.columns and ordered[key].notna().any():
+            cols[label] = ordered[key]
+    metric_cols = [f"{s}_{m}" for m in METRIC_LABELS for s in ("mean", "max")]
+    metric_cols += [o for o in (*objectives, *maximize) if o not in metric_cols]
+    for col in metric_cols:
+        if col in ordered.columns:
+            cols[column_label(col)] = ordered[col]
+    return pd.DataFrame(cols).reset_index(drop=True)
 
 
 def write_table(table: pd.DataFrame, fmt: str, path: Path | None) -> str:
@@ -115,9 +275,9 @@ def plot_front(
                 ax.scatter(df[xj], df[yi], s=8, color="0.6", label="all runs")
                 ax.scatter(front[xj], front[yi], s=14, color="tab:red", label="Pareto front")
             if i == k - 1:
-                ax.set_xlabel(xj, fontsize=8)
+                ax.set_xlabel(column_label(xj), fontsize=8)
             if j == 0:
-                ax.set_ylabel(yi, fontsize=8)
+                ax.set_ylabel(column_label(yi), fontsize=8)
     axes[0][min(1, k - 1)].legend(fontsize=7)
     fig.suptitle(f"Pareto front: {len(front)} of {len(df)} runs")
     fig.tight_layout()
@@ -127,4 +287,21 @@ def plot_front(
     return path
 
 
-__all__ = ["METRIC_LABELS", "pareto_front", "plot_front", "table_62", "write_table"]
+__all__ = [
+    "ALIASES",
+    "DEFAULT_OBJECTIVES",
+    "METRIC_LABELS",
+    "RUN_ID",
+    "TABLE_TITLE",
+    "column_label",
+    "config_label",
+    "counted_runs",
+    "counted_trials",
+    "front_table",
+    "objective_name",
+    "pareto_front",
+    "parse_objectives",
+    "plot_front",
+    "runs_frame",
+    "write_table",
+]

@@ -1,4 +1,8 @@
-"""``lander pareto``: the non-dominated runs of an experiment as a Table 6.2."""
+"""``lander pareto``: the non-dominated runs of an experiment as a Table 6.2.
+
+Which runs count, the default objectives and the table are those of :mod:`studies.pareto`,
+the same as in the HTML report.
+"""
 
 from __future__ import annotations
 
@@ -6,98 +10,95 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from studies.stores import default_tracking_uri
+from studies.cli_args import output_file
+from studies.stores import default_tracking_uri, open_tracking
 
-ALIASES = {
-    "xy_pos": "xy_position_m",
-    "xy_vel": "xy_velocity_mps",
-    "z_vel": "z_velocity_mps",
-    "fuel": "fuel_kg",
-}
-DEFAULT_OBJECTIVES = "mean_xy_pos,max_xy_pos,mean_xy_vel,max_xy_vel,mean_z_vel,max_z_vel"
-
-
-def _objective_name(name: str) -> str:
-    stat, _, rest = name.partition("_")
-    return f"{stat}_{ALIASES.get(rest, rest)}" if stat in ("mean", "max", "min", "std") else name
+SHORT_DEFAULT = "mean_xy_pos,max_xy_pos,mean_xy_vel,max_xy_vel,mean_z_vel,max_z_vel"
 
 
 def add_pareto_parser(sub: Any) -> None:
     p = sub.add_parser("pareto", help="non-dominated runs of an experiment as a Table 6.2")
     p.add_argument("--experiment", required=True, help="MLflow experiment (= study name)")
-    p.add_argument("--tracking-uri", default=None)
+    p.add_argument("--tracking-uri", default=None, help="MLflow store (default ROOT/mlflow.db)")
     p.add_argument("--root", type=Path, default=Path("runs"))
     p.add_argument(
         "--objectives",
-        default=DEFAULT_OBJECTIVES,
-        help="comma-separated, e.g. mean_xy_pos,max_z_vel,mean_fuel (minimised)",
+        default=SHORT_DEFAULT,
+        help=f"comma-separated, minimised (default {SHORT_DEFAULT}); "
+        "short names xy_pos, xy_vel, z_vel, fuel",
     )
     p.add_argument("--maximize", default="", help="objectives to maximise instead")
-    p.add_argument("--filter", default=None, help="an MLflow filter on the runs")
+    p.add_argument("--filter", default=None, help="an MLflow filter on the seed/cell runs")
     p.add_argument("--format", choices=["md", "csv", "tex", "html"], default="md")
-    p.add_argument("--out", type=Path, default=None)
-    p.add_argument("--plot", type=Path, default=None, help="pairwise scatter PNG of the front")
+    p.add_argument("--out", type=output_file, default=None, help="write the table to FILE")
+    p.add_argument(
+        "--plot", type=output_file, default=None, help="pairwise scatter PNG of the front"
+    )
     p.set_defaults(func=cmd_pareto)
 
 
-def runs_frame(experiment: str, tracking_uri: str, filter_string: str | None) -> Any:
-    """Seed runs of an experiment with their test statistics as plain columns."""
-    import mlflow
+def experiment_id(client: Any, experiment: str, uri: str) -> str:
+    """The id of ``experiment``; a ValueError listing the experiments if there is none."""
+    from studies.stores import mask_url
 
-    client = mlflow.tracking.MlflowClient(tracking_uri)
-    if client.get_experiment_by_name(experiment) is None:
+    found = client.get_experiment_by_name(experiment)
+    if found is None:
         names = sorted(e.name for e in client.search_experiments())
-        raise ValueError(f"no experiment {experiment!r} in {tracking_uri}; available: {names}")
-    import pandas as pd
-
-    mlflow.set_tracking_uri(tracking_uri)
-    found = []
-    for kind in ("seed", "cell"):  # seed runs of studies, cell runs of EQLM grids
-        base = f"tags.`lander.kind` = '{kind}'"
-        query = base if not filter_string else f"{base} and {filter_string}"
-        frame = mlflow.search_runs(
-            experiment_names=[experiment], filter_string=query, output_format="pandas"
-        )
-        if not frame.empty:
-            found.append(frame)
-    if not found:
         raise ValueError(
-            f"no seed or cell runs in {experiment!r} match {filter_string or '(no filter)'!r}"
+            f"--experiment {experiment!r} is not in {mask_url(uri)}; available: {names}"
         )
-    runs = pd.concat(found, ignore_index=True)
-    out = runs[["run_id"]].copy()
-    for tag in ("trial", "seed", "pretrain", "init"):
-        col = f"tags.lander.{tag}"
-        if col in runs:
-            out[tag] = runs[col]
-    for col in runs.columns:
-        if col.startswith("metrics.test_"):
-            out[col[len("metrics.test_") :]] = runs[col]
-    return out
+    return str(found.experiment_id)
 
 
 def cmd_pareto(args: argparse.Namespace) -> int:
-    from studies.pareto import pareto_front, plot_front, table_62, write_table
+    from studies.pareto import (
+        TABLE_TITLE,
+        counted_runs,
+        front_table,
+        pareto_front,
+        parse_objectives,
+        plot_front,
+        runs_frame,
+        write_table,
+    )
 
+    objectives = parse_objectives(args.objectives)
+    maximize = parse_objectives(args.maximize)
+    if not objectives and not maximize:
+        raise ValueError("--objectives: give at least one objective, e.g. mean_xy_pos")
     uri = args.tracking_uri or default_tracking_uri(args.root)
-    frame = runs_frame(args.experiment, uri, args.filter)
-    objectives = [_objective_name(o.strip()) for o in args.objectives.split(",") if o.strip()]
-    maximize = [_objective_name(o.strip()) for o in args.maximize.split(",") if o.strip()]
-    missing = [o for o in objectives + maximize if o not in frame.columns]
+    client = open_tracking(uri, create=False)
+    eid = experiment_id(client, args.experiment, uri)
+    runs = counted_runs(client, eid, args.filter)
+    if not runs:
+        raise ValueError(
+            f"--experiment {args.experiment!r}: no seed runs of complete trials or finished "
+            f"cells match {args.filter or '(no filter)'!r}"
+        )
+    frame = runs_frame(runs)
+    wanted = objectives + [m for m in maximize if m not in objectives]
+    missing = [o for o in wanted if o not in frame.columns]
     if missing:
-        available = sorted(c for c in frame.columns if c not in ("run_id", "trial", "seed"))
-        raise ValueError(f"objectives {missing} are not recorded; available: {available}")
-    front = pareto_front(frame, objectives + [m for m in maximize if m not in objectives], maximize)
-    metrics = sorted({o.split("_", 1)[1] for o in objectives + maximize})
-    text = write_table(table_62(front, metrics), args.format, args.out)
+        available = sorted(
+            c for c in frame.columns if c not in ("run_id", "trial", "seed", "pretrain", "init")
+        )
+        option = "--objectives" if missing[0] in objectives else "--maximize"
+        raise ValueError(f"{option}: {missing} are not recorded; allowed: {available}")
+    front = pareto_front(frame, wanted, maximize)
+    table = front_table(front, wanted, maximize)
+    text = write_table(table, args.format, args.out)
     if args.out is None:
+        if args.format == "md":
+            print(f"{TABLE_TITLE}\n")
         print(text)
+    else:
+        print(f"wrote {args.out} ({args.format}, {len(table)} rows)")
     dropped = front.attrs.get("dropped_nan", 0)
     print(
-        f"{len(front)} of {len(frame)} runs on the front"
+        f"{len(front)} of {len(frame)} runs on the front over {', '.join(wanted)}"
         + (f"; {dropped} left out for missing (NaN) metrics" if dropped else "")
     )
     if args.plot is not None:
-        plot_front(frame, front, objectives, args.plot)
+        plot_front(frame, front, wanted, args.plot)
         print(f"wrote {args.plot}")
     return 0

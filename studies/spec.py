@@ -9,6 +9,7 @@ sizes as ``hidden_1`` .. ``hidden_N``, and environment fields with an ``env.`` p
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -73,6 +74,8 @@ class SamplerSpec(_Model):
     multivariate: bool = True
     constant_liar: bool = True
     n_startup_trials: int = Field(10, ge=0)
+    allow_repeats: bool = False
+    """Whether a trial may re-run the parameters of a finished trial (off: it is re-asked)."""
 
 
 class BootstrapSpec(_Model):
@@ -184,8 +187,10 @@ class StudySpec(_Model):
         return get_preset(self.agent.preset, **agent_over), make_config(self.scenario, **env_over)
 
     def fingerprint(self) -> dict[str, Any]:
-        """What must not change between runs of one stored study."""
-        return {
+        """What must not change between runs of one stored study: everything that changes
+        the meaning of a trial's value (JSON-ready: it is stored as a study user attribute).
+        """
+        data = {
             "kind": self.kind,
             "seeds": self.seed_list,
             "episodes": self.episodes,
@@ -193,7 +198,15 @@ class StudySpec(_Model):
             "agent": self.agent.model_dump(),
             "env": self.env.model_dump(),
             "test_env": self.test_env,
+            "search_space": {k: v.model_dump() for k, v in self.search_space.items()},
+            "search_space_fn": self.search_space_fn,
+            "grid": self.grid,
+            "bootstrap": self.bootstrap.model_dump(),
+            "loss_last_n": self.loss_last_n,
+            "batch_total": self.batch_total,
+            "demos": None if self.demos is None else Path(self.demos).name,
         }
+        return dict(json.loads(json.dumps(data)))
 
 
 def _format_errors(path: str, exc: ValidationError) -> str:

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import torch
 from mlflow.entities import Metric, Param
 from mlflow.tracking import MlflowClient
@@ -26,6 +27,9 @@ from studies.losses import seed_loss
 
 #: MLflow accepts at most 1000 metrics per log_batch call.
 MLFLOW_BATCH = 1000
+#: ... and at most 100 params.
+MLFLOW_PARAMS_BATCH = 100
+EMPTY_CURVE = ("seed", "episode", "return", "steps", "epsilon")
 TEST_METRICS = ("xy_position_m", "xy_velocity_mps", "z_velocity_mps", "fuel_kg")
 
 
@@ -49,6 +53,8 @@ class SeedTask:
     parent_run_id: str
     demos: str | None = None
     test_env: dict[str, Any] = field(default_factory=dict)
+    run_params: dict[str, str] = field(default_factory=dict)
+    """The trial's parameters as logged on its parent run; logged on every seed run too."""
 
 
 @dataclass
@@ -67,15 +73,20 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
     agent = kind.config_from_dict(task.agent)
     env = EnvConfig.from_dict(task.env)
     demos = load_demonstrations(task.demos) if task.demos else None
+    started = _now()
     result = kind.train(agent, env, task.seeds, task.episodes, demos)
     client = MlflowClient(task.tracking_uri)
-    out = SeedTaskResult(env_steps=int(result.episodes["steps"].sum()))
+    frame = result.episodes
+    if "seed" not in frame:  # every seed diverged before its first episode ended
+        frame = pd.DataFrame({c: pd.Series(dtype="float64") for c in EMPTY_CURVE})
+    out = SeedTaskResult(env_steps=int(frame["steps"].sum()))
     extra: dict[str, dict[str, Any]] = {}
     for i, seed in enumerate(task.seeds):
-        curve = result.episodes[result.episodes.seed == seed]
+        curve = frame[frame.seed == seed]
         run = client.create_run(
             task.experiment_id,
             run_name=f"trial-{task.trial}-seed-{seed}",
+            start_time=started,  # the seeds train together: the batch's training time
             tags={
                 "mlflow.parentRunId": task.parent_run_id,
                 "lander.study": task.study,
@@ -109,19 +120,26 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
                     "example_trajectory.parquet": example_trajectory(
                         result.policies[i], test_env, kind.continuous, seed
                     ),
+                    "test_table.md": test_table_markdown(table, seed, task.test_episodes),
                 }
-        params = [Param("seed", str(seed)), Param("episodes", str(task.episodes))]
+        run_params = {**task.run_params, "seed": str(seed), "episodes": str(task.episodes)}
+        params = [Param(k, v) for k, v in run_params.items()]
+        for start in range(0, len(params), MLFLOW_PARAMS_BATCH):
+            client.log_batch(run_id, params=params[start : start + MLFLOW_PARAMS_BATCH])
         for start in range(0, len(metrics), MLFLOW_BATCH):
-            client.log_batch(
-                run_id,
-                metrics=metrics[start : start + MLFLOW_BATCH],
-                params=params if start == 0 else [],
-            )
-        _log_artifacts(client, run_id, curve, result.weights[i], extra.get(run_id, {}))
+            client.log_batch(run_id, metrics=metrics[start : start + MLFLOW_BATCH])
+        _log_artifacts(
+            client,
+            run_id,
+            curve,
+            result.weights[i],
+            extra.get(run_id, {}),
+            f"study {task.study}, trial {task.trial}, seed {seed}",
+        )
         status = "FAILED" if seed in result.diverged else "FINISHED"
         if seed in result.diverged:
             client.set_tag(run_id, "lander.diverged", "true")
-        client.set_terminated(run_id, status)
+        client.set_terminated(run_id, status, end_time=_now())  # after its tests and logs
     out.seconds = time.perf_counter() - t0
     return out
 
@@ -145,7 +163,12 @@ def _now() -> int:
 def _curve_metrics(curve: Any) -> list[Metric]:
     ts = _now()
     metrics = []
-    for key, column in (("return", "return"), ("steps", "steps"), ("epsilon", "epsilon")):
+    columns = [("return", "return"), ("steps", "steps"), ("epsilon", "epsilon")]
+    if "mean_loss" in curve:
+        columns.append(("mean_td_loss", "mean_loss"))  # per episode, NaN before updates
+    for key, column in columns:
+        if column not in curve:
+            continue
         for episode, value in zip(curve["episode"], curve[column], strict=True):
             metrics.append(Metric(f"episode_{key}", float(value), ts, int(episode)))
     return metrics
@@ -161,6 +184,47 @@ def _table_metrics(table: Any) -> list[Metric]:
     out.append(Metric("test_success_rate", table.attrs["success_rate"], ts, 0))
     out.append(Metric("test_glideslope_rate", table.attrs["glideslope_rate"], ts, 0))
     return out
+
+
+def test_table_markdown(table: Any, seed: int, n_episodes: int) -> str:
+    """The seed's terminal-state test table as markdown (previewable in the MLflow UI)."""
+    lines = [
+        f"# Test episodes of seed {seed} ({n_episodes} greedy episodes)",
+        "",
+        "| quantity | mean | min | max | std |",
+        "|---|---|---|---|---|",
+    ]
+    for label, row in table.iterrows():
+        stats = " | ".join(f"{float(row[s]):.4g}" for s in ("mean", "min", "max", "std"))
+        lines.append(f"| {label} | {stats} |")
+    lines += [
+        "",
+        f"Success rate: {table.attrs['success_rate']:.3f}; "
+        f"glideslope rate: {table.attrs['glideslope_rate']:.3f}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def learning_curve_png(curve: Any, path: Path, title: str) -> None:
+    """The seed's episode returns (and mean TD loss, if any) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    has_loss = "mean_loss" in curve
+    fig = Figure(figsize=(7, 5 if has_loss else 3.2))
+    axes = fig.subplots(2 if has_loss else 1, 1, sharex=True, squeeze=False)[:, 0]
+    axes[0].plot(curve["episode"], curve["return"], lw=1.0)
+    axes[0].set_ylabel("episode return")
+    axes[0].set_title(title)
+    if has_loss:
+        axes[1].plot(curve["episode"], curve["mean_loss"], lw=1.0, color="tab:red")
+        axes[1].set_ylabel("mean TD loss")
+        axes[1].set_yscale("symlog")
+    axes[-1].set_xlabel("episode")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
 
 
 def example_trajectory(policy: Any, config: EnvConfig, continuous: bool, seed: int) -> Any:
@@ -194,11 +258,18 @@ def _log_artifacts(
     curve: Any,
     tensors: dict[str, Any],
     frames: dict[str, Any],
+    title: str = "",
 ) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name, frame in frames.items():
-            frame.to_parquet(Path(tmp) / name, index=False)
+            if isinstance(frame, str):
+                (Path(tmp) / name).write_text(frame)
+            else:
+                frame.to_parquet(Path(tmp) / name, index=False)
             client.log_artifact(run_id, str(Path(tmp) / name))
+        figure = Path(tmp) / "learning_curve.png"
+        learning_curve_png(curve, figure, f"{title}")
+        client.log_artifact(run_id, str(figure))
         episodes = Path(tmp) / "episodes.parquet"
         curve.to_parquet(episodes, index=False)
         weights = Path(tmp) / "qnetwork.pt"

@@ -31,12 +31,13 @@ def test_bootstrap_is_deterministic_and_pessimistic():
     assert a.ci_low < a.mean < a.value == a.ci_high
     c = trial_loss(x, bootstrap_random_state(7, 4), n_resamples=2000)
     assert c != a  # another trial number, another random state
-    wide = trial_loss(
-        [-100.0, 10.0, -45.0, 20.0, -90.0, 0.0, -41.0, 5.0],
-        bootstrap_random_state(7, 3),
-        n_resamples=2000,
-    )
-    assert wide.value > a.value  # more spread, higher (worse) loss
+    # Same mean (-46.125) as x, four times the spread around it: only the width of the
+    # interval can make its loss higher.
+    mean = sum(x) / len(x)
+    spread = [mean + 4.0 * (v - mean) for v in x]
+    wide = trial_loss(spread, bootstrap_random_state(7, 3), n_resamples=2000)
+    assert wide.mean == pytest.approx(a.mean)
+    assert wide.value > a.value + 5.0  # more spread, higher (worse) loss
 
 
 def test_bootstrap_rejects_nan_and_handles_no_spread():

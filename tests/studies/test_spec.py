@@ -86,3 +86,46 @@ def test_bad_files(tmp_path):
     """)
     )
     assert load_spec(grid).total_trials == 4
+
+
+@pytest.mark.parametrize(
+    ("change", "key"),
+    [
+        (
+            {"search_space": {"lr": {"type": "float", "low": 1e-5, "high": 1e-2, "log": True}}},
+            "search_space",
+        ),
+        ({"bootstrap": {"n_resamples": 500}}, "bootstrap"),
+        ({"bootstrap": {"confidence": 0.9}}, "bootstrap"),
+        ({"loss_last_n": 100}, "loss_last_n"),
+        ({"batch_total": 104}, "batch_total"),
+        ({"demos": "other/demos.npz"}, "demos"),
+        ({"episodes": 6}, "episodes"),
+    ],
+)
+def test_fingerprint_covers_what_changes_a_trial_value(change, key):
+    base = parse_spec(BASE).fingerprint()
+    changed = parse_spec({**BASE, **change}).fingerprint()
+    assert [k for k in base if base[k] != changed[k]] == [key]
+
+
+def test_fingerprint_covers_the_grid_and_the_search_space_function():
+    grid = {"name": "g", "kind": "grid", "episodes": 3, "grid": {"gamma": [0.9, 0.95]}}
+    a = parse_spec(grid).fingerprint()
+    b = parse_spec({**grid, "grid": {"gamma": [0.9, 0.99]}}).fingerprint()
+    assert a["grid"] == {"gamma": [0.9, 0.95]} and b["grid"] == {"gamma": [0.9, 0.99]}
+    ppo = {
+        "name": "p",
+        "kind": "tpe",
+        "episodes": 3,
+        "n_trials": 1,
+        "agent": {"preset": "ppo-default"},
+        "search_space_fn": "sample_ppo_params",
+    }
+    assert parse_spec(ppo).fingerprint()["search_space_fn"] == "sample_ppo_params"
+
+
+def test_the_demos_fingerprint_is_the_file_name_only():
+    a = parse_spec({**BASE, "demos": "/home/me/demos.npz"}).fingerprint()
+    b = parse_spec({**BASE, "demos": "/elsewhere/demos.npz"}).fingerprint()
+    assert a == b and a["demos"] == "demos.npz"
