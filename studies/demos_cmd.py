@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,21 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--nodes", type=int_at_least(5), default=100, help="time steps of the optimiser (>= 5)"
     )
+    p.add_argument(
+        "--hindsight-horizon",
+        choices=["t_f", "touchdown"],
+        default="t_f",
+        help="how long the discretised heuristic flies before the hindsight shifts: t_f "
+        "(exactly round(t_f / dt) steps, Eq. 5.8-5.9; default) or touchdown (until the "
+        "episode ends, the earlier behaviour)",
+    )
+    p.add_argument(
+        "--t-f-slack",
+        type=nonnegative_seconds,
+        default=0.0,
+        metavar="SECONDS",
+        help="seconds added to the time of flight the search chooses (>= 0, default 0)",
+    )
     p.add_argument("--stats", type=output_file, default=None, help="also write per-IC stats (CSV)")
     p.add_argument(
         "--fit-target-velocity",
@@ -34,6 +50,17 @@ def add_parser(sub: Any) -> None:
         help="polynomial degree per axis for --fit-target-velocity: x,y,z, each >= 0",
     )
     p.set_defaults(func=run)
+
+
+def nonnegative_seconds(text: str) -> float:
+    """A finite number of seconds >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text} is not allowed; it must be a finite number >= 0")
+    return value
 
 
 def parse_degrees(text: str) -> list[int]:
@@ -60,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
         tz_max_n=env.tz_max_n,
         tz_constraint=args.tz_constraint,
         n_nodes=args.nodes,
+        hindsight_horizon=args.hindsight_horizon,
+        t_f_slack_s=args.t_f_slack,
     )
     bar = tqdm(total=33, unit="demo", desc="demonstrations")
 
@@ -74,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.stats is not None:
         stats.to_csv(args.stats, index=False)
-    print(statistics_tables(stats))
+    print(statistics_tables(stats, guidance, env.gs_lim_deg))
     if args.fit_target_velocity:
         from lander.guidance.fit import coefficients_table, fit_from_trajectories
         from lander.guidance.problem import Trajectory

@@ -23,6 +23,7 @@ from mlflow.entities import Metric
 from mlflow.tracking import MlflowClient
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from lander.stats import reward_hacking
 from studies.errors import StudyError
 from studies.spec import SpecError, _format_errors
 from studies.stores import open_tracking
@@ -78,6 +79,9 @@ def summarise(frame: Any) -> dict[str, float]:
     }
     out["success_rate"] = float(frame["success"].mean())
     out["glideslope_rate"] = float(frame["glideslope_ok"].mean())
+    # The reward-hacking counts of every test table (read back by the report).
+    out.update({k: float(v) for k, v in reward_hacking(frame).items()})
+    out["episodes"] = float(len(frame))
     return out
 
 

@@ -13,6 +13,7 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -99,6 +100,70 @@ def _fly(
     return r[0], v[0]
 
 
+def heuristic_flight(
+    traj: Trajectory,
+    position: Array,
+    velocity: Array,
+    mass: float,
+    env_config: EnvConfig,
+    guidance: GuidanceConfig,
+) -> tuple[list[int], Array, Array]:
+    """Step (a): the heuristic of Eq. 5.6-5.7 closed loop from the optimal initial state.
+
+    ``guidance.hindsight_horizon == "t_f"``: exactly round(t_f / dt) control steps of the
+    env's dynamics (the flight may pass below r_z = 0 without stopping), so that the
+    errors of Eq. 5.8-5.9 are those at t_f. ``"touchdown"``: in the env until the episode
+    ends (touchdown or the step limit), the optimal velocity held at zero after t_f.
+    Returns the actions and the final position and velocity.
+    """
+    env = PoweredDescentEnv(config=env_config)
+    levels = axis_levels(env_config)
+    dt = env_config.dt_s
+    r = np.asarray(position, dtype=np.float64).copy()
+    v = np.asarray(velocity, dtype=np.float64).copy()
+    actions: list[int] = []
+
+    def choose(k: int) -> int:
+        t = k * dt
+        thrust = traj.thrust_at(np.array([t]))[0]
+        dv = traj.velocity_at(np.array([t + dt]))[0] - v  # Eq. 5.7
+        return heuristic_action(thrust, dv, levels, env_config.n_levels)
+
+    if guidance.hindsight_horizon == "t_f":
+        table = env.actions.thrust_n
+        g = np.asarray(env_config.gravity_mps2)
+        rb, vb, mb = r[None], v[None], np.array([float(mass)])
+        for k in range(round(traj.t_f / dt)):
+            a = choose(k)
+            actions.append(a)
+            rb, vb, mb = step_dynamics(
+                rb,
+                vb,
+                mb,
+                table[[a]],
+                np.zeros((1, 3)),
+                g,
+                env_config.alpha_t,
+                dt,
+                env_config.substeps,
+            )
+            v = vb[0]
+        return actions, rb[0].copy(), vb[0].copy()
+    env.reset(
+        seed=0,
+        options={"initial_state": {"position": position, "velocity": velocity, "mass": mass}},
+    )
+    info: dict[str, Any] = {"position": r, "velocity": v}
+    for k in range(env_config.max_steps):
+        a = choose(k)
+        actions.append(a)
+        _, _, terminated, truncated, info = env.step(a)
+        v = info["velocity"]
+        if terminated or truncated:
+            break
+    return actions, np.asarray(info["position"]).copy(), np.asarray(info["velocity"]).copy()
+
+
 @dataclass
 class DemoRecord:
     """One demonstration: its optimal trajectory, discretisation and stored transitions."""
@@ -116,24 +181,32 @@ class DemoRecord:
     """||terminal velocity|| of the heuristic's flight = ||shift of the initial velocity||."""
     transitions: dict[str, np.ndarray]
     terminal: dict[str, float]
+    heuristic_actions: NDArray[np.int64]
+    """The heuristic's own action sequence (step (a)), before any cut."""
+    min_glideslope_before_last_deg: float
+    """Minimum glideslope of the stored rollout without the last state before touchdown."""
 
 
 def _record(
     env: PoweredDescentEnv, actions: list[int], r0: Array, v0: Array, mass: float
-) -> tuple[dict[str, list[object]], dict[str, object]]:
-    """Fly ``actions`` in the env from (r0, v0), storing transitions; the last action is
-    repeated if the episode outlasts the sequence."""
+) -> tuple[dict[str, list[object]], dict[str, Any]]:
+    """Fly ``actions`` in the env from (r0, v0), storing transitions and the positions
+    (initial one included); the last action is repeated if the episode outlasts the
+    sequence."""
     obs, _ = env.reset(
         seed=0, options={"initial_state": {"position": r0, "velocity": v0, "mass": mass}}
     )
     rows: dict[str, list[object]] = {
         k: [] for k in ("obs", "action", "reward", "next_obs", "terminated")
     }
+    rows["position"] = [np.asarray(r0, dtype=np.float64).copy()]
     k = 0
     while True:
         a = actions[min(k, len(actions) - 1)]
         nxt, reward, terminated, truncated, info = env.step(a)
-        for key, value in zip(rows, (obs, a, reward, nxt, terminated), strict=True):
+        for key, value in zip(
+            rows, (obs, a, reward, nxt, terminated, info["position"]), strict=True
+        ):
             rows[key].append(value)
         obs, k = nxt, k + 1
         if terminated or truncated:
@@ -153,27 +226,11 @@ def make_demonstration(
         return traj
     env = PoweredDescentEnv(config=env_config)
     table = env.actions.thrust_n
-    levels = axis_levels(env_config)
-    dt = env_config.dt_s
-    # (a) the heuristic, closed loop on the env's state, from the optimal initial state
-    env.reset(
-        seed=0,
-        options={"initial_state": {"position": position, "velocity": velocity, "mass": mass}},
-    )
-    actions: list[int] = []
-    v = np.asarray(velocity, dtype=np.float64)
-    for k in range(env_config.max_steps):
-        t = k * dt
-        thrust = traj.thrust_at(np.array([t]))[0]
-        dv = traj.velocity_at(np.array([t + dt]))[0] - v  # Eq. 5.7
-        a = heuristic_action(thrust, dv, levels, env_config.n_levels)
-        actions.append(a)
-        _, _, terminated, truncated, info = env.step(a)
-        v = info["velocity"]
-        if terminated or truncated:
-            break
-    v_err = info["velocity"].copy()
-    heuristic_position_err = float(np.linalg.norm(info["position"]))
+    # (a) the heuristic, closed loop, from the optimal initial state
+    actions, r_end, v_end = heuristic_flight(traj, position, velocity, mass, env_config, guidance)
+    v_err = v_end.copy()
+    heuristic_position_err = float(np.linalg.norm(r_end))
+    heuristic = np.asarray(actions, dtype=np.int64)
     # (b) hindsight, Eq. 5.8 then 5.9, with the action sequence held fixed, and (c) the
     # stored rollout in the env from the adjusted state. A velocity shift can make the
     # shifted flight dip below r_z = 0 before its last action; the env then terminates it
@@ -195,7 +252,12 @@ def make_demonstration(
         if len(rows["action"]) >= len(actions):
             break
         actions = actions[: len(rows["action"])]
+    positions = np.asarray(rows.pop("position"))
     transitions = {key: np.asarray(value) for key, value in rows.items()}
+    # States t = 0 .. T-1 (the final one, at or below the ground, excluded as in the env),
+    # and the same without the last one before touchdown, which the r = 0 pin puts a few
+    # cm above the target, so that its glideslope depends on the last action alone.
+    glideslopes = glideslope_deg(positions[:-1])
     return DemoRecord(
         np.asarray(position, float),
         np.asarray(velocity, float),
@@ -207,6 +269,8 @@ def make_demonstration(
         float(np.linalg.norm(v_err)),
         transitions,
         info["terminal"],
+        heuristic,
+        float(glideslopes[:-1].min()) if len(glideslopes) > 1 else math.nan,
     )
 
 
@@ -243,6 +307,9 @@ def make_demonstrations(
                     "velocity_error_mps": rec.velocity_error_mps,
                     "fuel_discrete_kg": rec.terminal["fuel_kg"],
                     "min_glideslope_discrete_deg": rec.terminal["min_glideslope_deg"],
+                    "min_glideslope_before_last_deg": rec.min_glideslope_before_last_deg,
+                    "heuristic_steps": len(rec.heuristic_actions),
+                    "stored_steps": len(rec.transitions["action"]),
                     "success": rec.terminal["success"],
                     "final_position_m": rec.terminal["xy_position_m"],
                     "final_speed_mps": math.hypot(
@@ -269,8 +336,14 @@ def make_demonstrations(
     return demos, pd.DataFrame(stats), records
 
 
-def statistics_tables(stats: pd.DataFrame) -> str:
-    """Markdown: continuous-trajectory fuel and glideslope, and thesis Table 5.2."""
+def statistics_tables(
+    stats: pd.DataFrame, guidance: GuidanceConfig | None = None, gs_lim_deg: float = 30.0
+) -> str:
+    """Markdown: continuous-trajectory fuel and glideslope, and thesis Table 5.2.
+
+    ``guidance`` (optional) names the hindsight horizon and t_f slack in the heading;
+    ``gs_lim_deg`` is the limit the glideslope counts use.
+    """
     ok = stats[stats["status"] == "optimal"]
 
     def row(name: str, col: str) -> str:
@@ -278,6 +351,14 @@ def statistics_tables(stats: pd.DataFrame) -> str:
         return f"| {name} | {x.mean():.2f} | {x.min():.2f} | {x.max():.2f} | {x.std(ddof=0):.2f} |"
 
     head = "| | mean | min | max | std |\n|---|---|---|---|---|"
+    settings = (
+        ""
+        if guidance is None
+        else f" (heuristic flown to {guidance.hindsight_horizon}, "
+        f"t_f slack {guidance.t_f_slack_s:g} s)"
+    )
+    below = int((ok["min_glideslope_discrete_deg"] < gs_lim_deg).sum())
+    below_before_last = int((ok["min_glideslope_before_last_deg"] < gs_lim_deg).sum())
     parts = [
         f"Optimal trajectories ({len(ok)} of {len(stats)} solved; thesis §5.4.1: mean fuel "
         "340.1 kg with the Tz_max constraint, 241 kg without):\n",
@@ -287,19 +368,21 @@ def statistics_tables(stats: pd.DataFrame) -> str:
         row("time of flight (s)", "t_f_s"),
         row("min glideslope (deg)", "min_glideslope_opt_deg"),
         "",
-        "Discretised trajectories (thesis Table 5.2: position error 68.22 / 28.03 / 154.82 / "
-        "35.2 m, velocity error 4.86 / 3.41 / 7.06 / 1.1 m/s, fuel 286 / 240.3 / 335.8 / "
-        "27.1 kg):\n",
+        f"Discretised trajectories{settings} (thesis Table 5.2: position error 68.22 / 28.03 "
+        "/ 154.82 / 35.2 m, velocity error 4.86 / 3.41 / 7.06 / 1.1 m/s, fuel 286 / 240.3 / "
+        "335.8 / 27.1 kg):\n",
         head,
         row("position error: initial-position shift (m)", "position_error_m"),
         row("position error: heuristic flight's end (m)", "heuristic_position_error_m"),
         row("velocity error (m/s)", "velocity_error_mps"),
         row("fuel (kg)", "fuel_discrete_kg"),
         row("min glideslope (deg)", "min_glideslope_discrete_deg"),
+        row("min glideslope, without the last state (deg)", "min_glideslope_before_last_deg"),
+        row("heuristic steps", "heuristic_steps"),
         "",
         f"successful landings after hindsight adjustment: {int(ok['success'].sum())} of "
-        f"{len(ok)}; glideslope below the limit: "
-        f"{int((ok['min_glideslope_discrete_deg'] < 30.0).sum())}",
+        f"{len(ok)}; glideslope below {gs_lim_deg:g} deg: {below} of {len(ok)} "
+        f"({below_before_last} without the last state before touchdown; thesis §5.4.2: 6)",
     ]
     return "\n".join(parts)
 
@@ -308,6 +391,7 @@ __all__ = [
     "DemoRecord",
     "demo_initial_conditions",
     "heuristic_action",
+    "heuristic_flight",
     "make_demonstration",
     "make_demonstrations",
     "rollout_continuous",

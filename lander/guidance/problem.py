@@ -23,6 +23,7 @@ from lander.config import RHO_2_N
 
 Array = NDArray[np.float64]
 TzConstraint = Literal["thesis", "lossless", "off"]
+HindsightHorizon = Literal["t_f", "touchdown"]
 
 LENGTH_M = 1000.0  # scaled length unit
 TIME_S = 10.0  # scaled time unit
@@ -65,6 +66,13 @@ class GuidanceConfig:
     coarse_points: int = 8
     """t_f values of the coarse sweep before golden-section refinement."""
     golden_tol_s: float = 0.25
+    t_f_slack_s: float = 0.0
+    """Seconds added to the t_f the search chooses; the trajectory is re-solved there
+    (0: the lowest-fuel t_f, which lies at the edge of feasibility)."""
+    hindsight_horizon: HindsightHorizon = "t_f"
+    """How long the discretised heuristic flies before the hindsight shifts of the
+    demonstrations: ``t_f``: exactly round(t_f / dt) environment steps, the errors taken at
+    t_f (Eq. 5.8-5.9); ``touchdown``: until the episode ends (touchdown or step limit)."""
 
     def __post_init__(self) -> None:
         if self.tz_constraint not in ("thesis", "lossless", "off"):
@@ -81,6 +89,15 @@ class GuidanceConfig:
             raise ValueError(f"discretisation = {self.discretisation!r}; allowed: 'euler', 'exact'")
         if self.n_nodes < 5:
             raise ValueError(f"n_nodes = {self.n_nodes}; allowed: an integer >= 5")
+        slack = self.t_f_slack_s
+        if isinstance(slack, bool) or not isinstance(slack, int | float):
+            raise ValueError(f"t_f_slack_s = {slack!r}; allowed: a number of seconds >= 0")
+        if not (math.isfinite(slack) and slack >= 0):
+            raise ValueError(f"t_f_slack_s = {slack}; allowed: a finite number of seconds >= 0")
+        if self.hindsight_horizon not in ("t_f", "touchdown"):
+            raise ValueError(
+                f"hindsight_horizon = {self.hindsight_horizon!r}; allowed: 't_f', 'touchdown'"
+            )
 
     @property
     def alpha_t(self) -> float:

@@ -1,7 +1,8 @@
-"""Time-of-flight search: a coarse sweep of t_f, then golden-section refinement."""
+"""Time-of-flight search: a coarse sweep of t_f, golden-section refinement, optional slack."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,10 +15,20 @@ _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
 def problem_for(config: GuidanceConfig) -> DescentProblem:
-    """The compiled DPP problem for a config (one per node count and constraint set)."""
-    if config not in _PROBLEMS:
-        _PROBLEMS[config] = DescentProblem(config)
-    return _PROBLEMS[config]
+    """The compiled DPP problem for a config (one per node count and constraint set; the
+    search and demonstration settings do not change the problem)."""
+    key = dataclasses.replace(
+        config,
+        t_min_s=GuidanceConfig.t_min_s,
+        t_max_s=GuidanceConfig.t_max_s,
+        coarse_points=GuidanceConfig.coarse_points,
+        golden_tol_s=GuidanceConfig.golden_tol_s,
+        t_f_slack_s=GuidanceConfig.t_f_slack_s,
+        hindsight_horizon=GuidanceConfig.hindsight_horizon,
+    )
+    if key not in _PROBLEMS:
+        _PROBLEMS[key] = DescentProblem(key)
+    return _PROBLEMS[key]
 
 
 def t_max_for(mass: float, config: GuidanceConfig) -> float:
@@ -36,8 +47,11 @@ def solve_min_fuel(
 ) -> Trajectory:
     """Lowest-fuel feasible trajectory to r = v = 0 over t_f in [t_min, t_max].
 
-    Infeasible or inaccurate solves never raise: the result's ``status`` and ``message``
-    say what happened (``infeasible`` if no t_f of the sweep was feasible).
+    With ``config.t_f_slack_s`` > 0 the problem is solved once more at the chosen t_f plus
+    the slack, and that solve is the result (the slack may take t_f beyond t_max, never
+    beyond the burn-out time). Infeasible or inaccurate solves never raise: the result's
+    ``status`` and ``message`` say what happened (``infeasible`` if no t_f of the sweep
+    was feasible).
     """
     c = config or GuidanceConfig()
     r0 = np.asarray(position, dtype=np.float64)
@@ -91,6 +105,15 @@ def solve_min_fuel(
             f2 = fuel(x2)
     feasible = [s for s in solves if s.ok]
     result = min(feasible, key=lambda s: s.fuel_kg)
+    if c.t_f_slack_s > 0:
+        t_f = result.t_f + c.t_f_slack_s
+        result = problem.solve(r0, v0, mass, t_f)
+        solves.append(result)
+        if not result.ok:
+            result.message = (
+                f"no solution at the chosen t_f plus t_f_slack_s = {c.t_f_slack_s} s "
+                f"({t_f:.2f} s): {result.message}"
+            )
     result.n_solves = len(solves)
     result.solve_time_s = sum(s.solve_time_s for s in solves)
     return result

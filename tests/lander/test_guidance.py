@@ -9,12 +9,14 @@ from lander.config import make_config
 from lander.demo_file import DemoFileError, load_demonstrations, save_demonstrations
 from lander.guidance import GuidanceConfig, solve_min_fuel
 from lander.guidance.demos import (
+    DemoRecord,
     demo_initial_conditions,
     heuristic_action,
     make_demonstration,
     make_demonstrations,
     rollout_continuous,
 )
+from lander.guidance.search import problem_for
 from lander.guidance.terminal import open_loop_baseline, terminal_descent
 
 R0, V0, M0 = np.array([2000.0, -1000.0, 2400.0]), np.array([-10.0, 30.0, -70.0]), 2000.0
@@ -98,7 +100,14 @@ def test_infeasible_states_are_reported(position, velocity):
 def test_bad_guidance_input():
     assert solve_min_fuel([0, 0], [0, 0, 0], M0).status == "invalid"
     with pytest.raises(ValueError, match="tz_constraint"):
-        GuidanceConfig(tz_constraint="soft")
+        GuidanceConfig(tz_constraint="soft")  # type: ignore[arg-type]
+
+
+def test_search_and_demonstration_settings_share_the_compiled_problem():
+    base = problem_for(GuidanceConfig())
+    same = GuidanceConfig(t_f_slack_s=2.0, hindsight_horizon="touchdown", coarse_points=5)
+    assert problem_for(same) is base
+    assert problem_for(GuidanceConfig(n_nodes=50)) is not base
 
 
 def test_heuristic_action_eq_5_6():
@@ -115,6 +124,7 @@ def test_heuristic_action_eq_5_6():
 def test_adjusted_demonstration_ends_at_the_target():
     for r0, v0 in demo_initial_conditions()[::11]:
         rec = make_demonstration(r0, v0, ENV, GuidanceConfig())
+        assert isinstance(rec, DemoRecord), rec
         t = rec.terminal
         assert t["landed"] and t["xy_position_m"] < 1e-6
         assert math.hypot(t["xy_velocity_mps"], t["z_velocity_mps"]) < 1e-6

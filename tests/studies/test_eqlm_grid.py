@@ -1,5 +1,7 @@
 """The chained EQLM grid end to end (reduced 2 x 2 x 2) through Ray and MLflow."""
 
+import html
+
 import mlflow
 import pytest
 from mlflow.tracking import MlflowClient
@@ -145,3 +147,11 @@ def test_report_of_a_grid(tmp_path):
     page = build_report(spec.name, uri, tmp_path / "report").read_text()
     assert 'id="pareto_table"' in page and 'id="test_tables"' in page
     assert "Pre. Run" in page
+    # Cells record the reward-hacking counts, so the test table's last line gives them.
+    client = MlflowClient(uri)
+    eid = client.get_experiment_by_name(spec.name).experiment_id
+    runs = client.search_runs([eid], "tags.`lander.kind` = 'cell'")
+    episodes = int(sum(r.data.metrics["test_episodes"] for r in runs))
+    landed = int(sum(r.data.metrics["test_landed"] for r in runs))
+    assert episodes == len(runs) * spec.test_episodes
+    assert f"reward hacking: {landed} of {episodes} reached r_z <= 0" in html.unescape(page)
