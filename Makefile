@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 # torch is installed before the project so that its build can be chosen:
-#   CPU-only:  make install TORCH_INDEX=https://download.pytorch.org/whl/cpu
-#   NVIDIA:    make install            (PyPI's default Linux wheel is the CUDA build)
+#   CPU-only:  make install TORCH_INDEX=URL   (URL: an index of CPU wheels, e.g. PyTorch's)
+#   NVIDIA:    make install                   (the default Linux wheel is the CUDA build)
+# pip's own configured index serves everything else; TORCH_INDEX is only added to it.
 TORCH_SPEC  ?= torch==2.13.0
 TORCH_INDEX ?=
 
@@ -15,7 +16,7 @@ $(BIN)/python:
 	$(BIN)/pip install --upgrade pip setuptools wheel
 
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/pip install "$(TORCH_SPEC)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX) --extra-index-url https://pypi.org/simple,)
+	$(BIN)/pip install "$(TORCH_SPEC)" $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX),)
 	$(BIN)/pip install -e ".[dev]"
 	touch $@
 

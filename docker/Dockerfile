@@ -13,8 +13,11 @@ COPY --chown=lander:lander lander ./lander
 COPY --chown=lander:lander agents ./agents
 COPY --chown=lander:lander studies ./studies
 COPY --chown=lander:lander dashboards ./dashboards
-# torch first, from the CPU index, so that no CUDA build is pulled (README: torch).
-RUN pip install "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu \
+# torch first, so that its build is chosen (README: torch). Pass an index of CPU wheels,
+#   docker build --build-arg TORCH_INDEX=URL ...
+# so that no CUDA build is pulled; pip's configured index serves everything else.
+ARG TORCH_INDEX=
+RUN pip install "torch==2.13.0" ${TORCH_INDEX:+--extra-index-url "$TORCH_INDEX"} \
     && pip install ".[dev]"
 USER lander
 ENTRYPOINT ["lander"]

@@ -464,7 +464,7 @@ class StudyDriver:
         reason = job.error
         if reason is None and diverged:
             reason = "diverged: " + ", ".join(
-                f"seed {s} at episode {e}" for s, e in diverged.items()
+                f"seed {s} at episode {e}" for s, e in sorted(diverged.items())
             )
         if reason is not None:
             trial.set_user_attr("fail_reason", reason)
