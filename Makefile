@@ -33,10 +33,11 @@ quickstart: install
 test: install
 	$(BIN)/python -m pytest
 
-lint: install
+lint: install  # ruff, mypy, and the layering contract (import-linter)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 format: install
 	$(BIN)/ruff format .

@@ -70,6 +70,21 @@ class Memory:
         return int(self.obs.shape[0])
 
 
+def random_memory(n: int, seed: int, observation: str = "raw") -> Memory:
+    """``n`` transitions of a uniformly random policy in the chapter-6 environment."""
+    env = PoweredDescentVectorEnv(16, scenario="disturbed", observation=observation)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    parts: list[tuple[np.ndarray, ...]] = []
+    while sum(len(p[0]) for p in parts) < n:
+        a = rng.integers(env.actions.n, size=16)
+        nxt, r, term, _, info = env.step(a)
+        parts.append((obs, a, r, info["final_obs"], term.astype(np.float64)))
+        obs = nxt
+    cat = [np.concatenate([p[j] for p in parts])[:n] for j in range(5)]
+    return Memory(*cat)
+
+
 def split_network(params: Params) -> tuple[Params, np.ndarray]:
     """Hidden layers (frozen) and the output layer as beta (A, N3 + 1, m), bias last."""
     hidden = [p.detach() for p in params[:-2]]
@@ -256,6 +271,7 @@ __all__ = [
     "Memory",
     "agent_test_tables",
     "features",
+    "random_memory",
     "run_online",
     "split_network",
 ]

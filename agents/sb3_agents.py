@@ -183,7 +183,8 @@ class EpisodeRecorder:
         return len(self.rows) < self.n_episodes
 
 
-def _callback(recorder: EpisodeRecorder) -> Any:
+def episode_callback(recorder: EpisodeRecorder) -> Any:
+    """An SB3 callback that feeds ``recorder`` and stops once it has its episodes."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class _Stop(BaseCallback):
@@ -306,7 +307,7 @@ def train_sb3(
         model = make_model(kind, config, env_config, int(seed))
         recorder = EpisodeRecorder(int(seed), n_episodes)
         budget = n_episodes * (max_steps_per_episode or env_config.max_steps)
-        model.learn(total_timesteps=budget, callback=_callback(recorder))
+        model.learn(total_timesteps=budget, callback=episode_callback(recorder))
         rows.extend(recorder.rows[:n_episodes])
         models.append(model)
         if out is not None:
@@ -343,6 +344,7 @@ __all__ = [
     "PPOConfig",
     "SB3DQNConfig",
     "SB3Result",
+    "episode_callback",
     "make_model",
     "sample_ppo_params",
     "train_sb3",

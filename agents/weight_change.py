@@ -16,25 +16,9 @@ import pandas as pd
 import torch
 
 from agents.eqlm import eqlm_update, init_regularised
-from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, split_network
+from agents.eqlm_agent import EQLMAgents, EQLMConfig, random_memory, split_network
 from agents.qnet import init_params
 from lander.config import make_config
-from lander.vector import PoweredDescentVectorEnv
-
-
-def random_memory(n: int, seed: int, observation: str = "raw") -> Memory:
-    """``n`` transitions of a uniformly random policy in the chapter-6 environment."""
-    env = PoweredDescentVectorEnv(16, scenario="disturbed", observation=observation)
-    obs, _ = env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    parts: list[tuple[np.ndarray, ...]] = []
-    while sum(len(p[0]) for p in parts) < n:
-        a = rng.integers(env.actions.n, size=16)
-        nxt, r, term, _, info = env.step(a)
-        parts.append((obs, a, r, info["final_obs"], term.astype(np.float64)))
-        obs = nxt
-    cat = [np.concatenate([p[j] for p in parts])[:n] for j in range(5)]
-    return Memory(*cat)
 
 
 def weight_change_study(
@@ -126,4 +110,4 @@ def plot_weight_change(frame: pd.DataFrame, path: Path) -> Path:
     return path
 
 
-__all__ = ["plot_weight_change", "random_memory", "weight_change_study"]
+__all__ = ["plot_weight_change", "weight_change_study"]

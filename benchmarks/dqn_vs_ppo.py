@@ -20,7 +20,7 @@ from _common import machine, parser, write_json
 from agents.config import PRESET_ENVIRONMENTS, get_preset
 from agents.dqn import DQNTrainer
 from agents.evaluate import evaluate, greedy_policy
-from agents.sb3_agents import PPO_PRESETS, EpisodeRecorder, _callback, make_model
+from agents.sb3_agents import PPO_PRESETS, EpisodeRecorder, episode_callback, make_model
 from lander.config import make_config
 
 SCENARIO, ENV_OVERRIDES = PRESET_ENVIRONMENTS["reward-optimised"]
@@ -71,7 +71,7 @@ def run_ppo(seconds: float | None, steps: int | None, test_episodes: int) -> dic
     model = make_model("ppo", PPO_PRESETS["ppo-default"], env, 0)
     recorder = EpisodeRecorder(0, 10**9)
     t0 = time.perf_counter()
-    cb = _callback(recorder)
+    cb = episode_callback(recorder)
     if seconds is not None:
         budget = seconds
 

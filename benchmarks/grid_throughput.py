@@ -17,9 +17,8 @@ import numpy as np
 import torch
 from _common import machine, parser, write_json
 
-from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory
+from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, random_memory
 from agents.qnet import init_params
-from agents.weight_change import random_memory
 from lander.config import make_config
 from lander.vector import PoweredDescentVectorEnv
 

@@ -40,7 +40,13 @@ from studies.pareto import (
     pareto_front,
     runs_frame,
 )
-from studies.stores import mask_url, open_storage, open_tracking, with_credentials
+from studies.stores import (
+    experiment_id,
+    mask_url,
+    open_storage,
+    open_tracking,
+    with_credentials,
+)
 
 TEST_KEYS = ("xy_position_m", "xy_velocity_mps", "z_velocity_mps", "fuel_kg")
 WORKFLOW_QUERY = "workflowType=machine_learning"
@@ -210,8 +216,6 @@ def build_report(
         ValueError: the experiment does not exist or holds no runs that count.
         StudyError: a store cannot be opened (one line).
     """
-    from studies.pareto_cmd import experiment_id
-
     os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     client = open_tracking(tracking_uri, create=False)
     eid = experiment_id(client, experiment, tracking_uri)

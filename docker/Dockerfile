@@ -13,6 +13,7 @@ COPY --chown=lander:lander lander ./lander
 COPY --chown=lander:lander agents ./agents
 COPY --chown=lander:lander studies ./studies
 COPY --chown=lander:lander dashboards ./dashboards
+COPY --chown=lander:lander cli ./cli
 # torch first, so that its build is chosen (README: torch). Pass an index of CPU wheels,
 #   docker build --build-arg TORCH_INDEX=URL ...
 # so that no CUDA build is pulled; pip's configured index serves everything else.

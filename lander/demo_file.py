@@ -52,10 +52,18 @@ class Demonstrations:
         table = np.asarray(self.metadata.get("action_thrust_n", []), dtype=np.float64)
         ours = ActionSet.from_config(config).thrust_n
         if table.shape != ours.shape or not np.allclose(table, ours, rtol=1e-9, atol=1e-6):
+            made = self.metadata.get("env_config", {})
+            theirs = ", ".join(
+                f"{k}={made[k]}"
+                for k in ("scenario", "tmax_xy_n", "tz_max_n", "n_levels")
+                if k in made
+            )
             raise DemoFileError(
-                f"{source}: its action table ({table.shape[0]} actions) differs from the "
-                f"environment's ({ours.shape[0]} actions, tmax_xy_n={config.tmax_xy_n}, "
-                f"tz_max_n={config.tz_max_n}, n_levels={config.n_levels})"
+                f"{source}: its action table ({table.shape[0]} actions"
+                + (f", {theirs}" if theirs else "")
+                + f") differs from the environment's ({ours.shape[0]} actions, "
+                f"tmax_xy_n={config.tmax_xy_n}, tz_max_n={config.tz_max_n}, "
+                f"n_levels={config.n_levels})"
             )
 
 

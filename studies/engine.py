@@ -311,10 +311,12 @@ class StudyDriver:
     def recover(self) -> int:
         """Fail and re-enqueue trials a killed driver left RUNNING; close stale runs."""
         recovered = 0
+        study_id = self.storage.get_study_id_from_name(self.study.study_name)
         for t in self.study.get_trials(deepcopy=False):
             run_id = t.user_attrs.get("mlflow_run_id")
             if t.state == TrialState.RUNNING:
-                self.study._storage.set_trial_user_attr(t._trial_id, "interrupted", True)
+                trial_id = self.storage.get_trial_id_from_study_id_trial_number(study_id, t.number)
+                self.storage.set_trial_user_attr(trial_id, "interrupted", True)
                 _tell(self.study, t.number, state=TrialState.FAIL)
                 self.study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
                 if run_id:

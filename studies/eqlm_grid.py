@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from lander.stats import reward_hacking
 from studies.errors import StudyError
-from studies.spec import SpecError, _format_errors
+from studies.spec import SpecError, format_validation_errors
 from studies.stores import open_tracking
 
 SUMMARY_KEYS = ("xy_position_m", "xy_velocity_mps", "z_velocity_mps", "fuel_kg")
@@ -89,7 +89,7 @@ def parse_grid_spec(data: dict[str, Any], source: str = "<spec>") -> GridSpec:
     try:
         spec = GridSpec.model_validate(data)
     except ValidationError as exc:
-        raise SpecError(_format_errors(source, exc)) from None
+        raise SpecError(format_validation_errors(source, exc)) from None
     from agents.config import PRESETS
 
     if spec.pretrain.preset not in PRESETS:
@@ -211,8 +211,7 @@ def build_agents(
     """EQLM agents for (init, seed) cells of one stored pretraining run, and their env."""
     import torch
 
-    from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory
-    from agents.weight_change import random_memory
+    from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, random_memory
     from lander.config import EnvConfig
 
     with tempfile.TemporaryDirectory() as tmp:

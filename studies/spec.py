@@ -209,7 +209,8 @@ class StudySpec(_Model):
         return dict(json.loads(json.dumps(data)))
 
 
-def _format_errors(path: str, exc: ValidationError) -> str:
+def format_validation_errors(path: str, exc: ValidationError) -> str:
+    """One ``PATH: FIELD: message`` line per error of a pydantic validation."""
     parts = []
     for err in exc.errors():
         loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
@@ -222,7 +223,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
     try:
         spec = StudySpec.model_validate(data)
     except ValidationError as exc:
-        raise SpecError(_format_errors(source, exc)) from None
+        raise SpecError(format_validation_errors(source, exc)) from None
     from agents.registry import all_presets, check_env_id, kind_of
 
     if spec.agent.preset not in all_presets():
@@ -299,4 +300,11 @@ def load_spec(path: str | Path) -> StudySpec:
     return parse_spec(data, str(path))
 
 
-__all__ = ["ParamSpec", "SpecError", "StudySpec", "load_spec", "parse_spec"]
+__all__ = [
+    "ParamSpec",
+    "SpecError",
+    "StudySpec",
+    "format_validation_errors",
+    "load_spec",
+    "parse_spec",
+]

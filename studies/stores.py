@@ -104,6 +104,30 @@ def _probe_url(url: str, what: str, default_port: int) -> None:
         probe_server(parts.hostname, parts.port or default_port, f"{what} {mask_url(url)}:")
 
 
+def _probe_health(uri: str) -> None:
+    """GET the MLflow server's ``/health`` with a timeout: a server that accepts
+    connections but does not answer (MLflow's client would retry for minutes) fails here."""
+    import urllib.error
+    import urllib.request
+
+    shown = mask_url(uri)
+    try:
+        with urllib.request.urlopen(uri.rstrip("/") + "/health", timeout=CONNECT_TIMEOUT_S):
+            pass
+    except urllib.error.HTTPError as exc:
+        raise StudyError(
+            f"tracking server {shown} does not look like an MLflow server "
+            f"(GET /health answered {exc.code})"
+        ) from None
+    except (TimeoutError, OSError) as exc:
+        reason = getattr(exc, "reason", exc)
+        if isinstance(reason, TimeoutError) or "timed out" in str(reason):
+            raise StudyError(
+                f"tracking server {shown} did not answer within {CONNECT_TIMEOUT_S:.0f} s"
+            ) from None
+        raise StudyError(f"tracking server {shown} cannot be used: {reason}") from None
+
+
 _RDB_PORTS = {"postgresql": 5432, "mysql": 3306}
 
 
@@ -181,8 +205,7 @@ def open_tracking(uri: str, *, create: bool = True) -> Any:
         raise StudyError(f"tracking URI {shown}: no such folder")
     if scheme in ("http", "https"):
         _probe_url(uri, "tracking server", 443 if scheme == "https" else 80)
-        os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "1")
-        os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", str(int(CONNECT_TIMEOUT_S * 2)))
+        _probe_health(uri)
     if sqlite is not None and create:
         sqlite.parent.mkdir(parents=True, exist_ok=True)
     from mlflow.tracking import MlflowClient
@@ -195,10 +218,76 @@ def open_tracking(uri: str, *, create: bool = True) -> Any:
     return client
 
 
+def experiment_id(client: Any, experiment: str, uri: str) -> str:
+    """The id of ``experiment``; a ValueError listing the experiments if there is none."""
+    found = client.get_experiment_by_name(experiment)
+    if found is None:
+        names = sorted(e.name for e in client.search_experiments())
+        raise ValueError(
+            f"--experiment {experiment!r} is not in {mask_url(uri)}; available: {names}"
+        )
+    return str(found.experiment_id)
+
+
+# ------------------------------------------------- checks before a study starts
+
+_STORAGE_SCHEMES: dict[str, int | None] = {"sqlite": None, **_RDB_PORTS}
+
+
+def check_storage_url(url: str, what: str) -> None:
+    """Reject an unknown scheme and a server that does not answer; creates nothing."""
+    shown = mask_url(url)
+    if url.startswith("journal:"):
+        if not url[len("journal:") :].strip():
+            raise ValueError(f"{what} {shown!r}: journal: needs a file, e.g. journal:runs/j.log")
+        return
+    scheme = urlsplit(url).scheme.split("+")[0]
+    if scheme not in _STORAGE_SCHEMES:
+        raise ValueError(
+            f"{what} {shown!r}: unknown scheme {scheme!r}; use sqlite:////ABS/PATH.db, "
+            "postgresql://USER@HOST:PORT/DB, mysql://USER@HOST:PORT/DB or journal:PATH"
+        )
+    default_port = _STORAGE_SCHEMES[scheme]
+    host = urlsplit(url).hostname
+    if default_port is not None and host:
+        probe_server(host, urlsplit(url).port or default_port, f"{what} {shown}:")
+
+
+def check_tracking_uri(uri: str, what: str) -> None:
+    """Reject an unknown scheme and a server that does not answer; creates nothing."""
+    parts = urlsplit(uri)
+    missing_sqlite = uri.startswith("sqlite:///") and not Path(uri[len("sqlite:///") :]).exists()
+    missing_folder = parts.scheme == "file" and not Path(parts.path).exists()
+    if missing_sqlite or missing_folder:
+        return  # a new local store: created when the sweep starts
+    try:
+        open_tracking(uri, create=False)
+    except StudyError as exc:
+        raise StudyError(f"{what}: {exc}") from None
+
+
+def check_ray_address(address: str | None) -> None:
+    """Probe a ``HOST:PORT`` Ray address before anything starts (seconds, not minutes)."""
+    if address in (None, "", "local", "auto"):
+        return
+    assert address is not None
+    target = address.split("://", 1)[-1]
+    host, _, port_text = target.rpartition(":")
+    if not host or not port_text.isdigit():
+        raise ValueError(
+            f"--ray-address {address!r}: expected HOST:PORT, ray://HOST:PORT, auto or local"
+        )
+    probe_server(host, int(port_text), "--ray-address")
+
+
 __all__ = [
     "CONNECT_TIMEOUT_S",
+    "check_ray_address",
+    "check_storage_url",
+    "check_tracking_uri",
     "default_storage",
     "default_tracking_uri",
+    "experiment_id",
     "mask_url",
     "open_storage",
     "open_tracking",

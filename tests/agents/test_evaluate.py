@@ -8,8 +8,8 @@ import pytest
 
 from agents.dqn import train
 from agents.evaluate import evaluate, greedy_policy
+from cli.main import main
 from lander.config import make_config
-from studies.cli import main
 
 from .conftest import slow_descent_env
 from .test_dqn import SMALL
@@ -64,14 +64,14 @@ def test_lander_train_writes_outputs_and_resumes(tmp_path, capsys):
     [("0-3", [0, 1, 2, 3]), ("1,4,9", [1, 4, 9]), ("0-2,10", [0, 1, 2, 10]), ("7", [7])],
 )
 def test_seed_parsing(seeds, expected):
-    from studies.train_cmd import parse_seeds
+    from cli.train import parse_seeds
 
     assert parse_seeds(seeds) == expected
 
 
 @pytest.mark.parametrize("seeds", ["x", "1,1", "0-3,2", "", "1,", "3-1", "a-b"])
 def test_bad_seeds_are_refused(seeds):
-    from studies.train_cmd import parse_seeds
+    from cli.train import parse_seeds
 
     with pytest.raises(ValueError, match="--seeds"):
         parse_seeds(seeds)

@@ -6,8 +6,8 @@ import pytest
 from agents.config import AgentConfigError
 from agents.registry import AGENTS, CONTINUOUS_ID, DISCRETE_ID, check_env_id, kind_of
 from agents.sb3_agents import PPOConfig, train_sb3
+from cli.main import main
 from lander.config import make_config
-from studies.cli import main
 from studies.spec import SpecError, parse_spec
 
 SMALL_PPO = PPOConfig(n_steps=128, batch_size=32, n_epochs=2, net_arch=(16, 16))
@@ -125,7 +125,7 @@ def test_spec_env_id_must_fit_the_agent():
 def test_ppo_trains_on_our_vector_env_by_default():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.sb3_agents import EpisodeRecorder, _callback, make_model
+    from agents.sb3_agents import EpisodeRecorder, episode_callback, make_model
     from agents.sb3_vec import LanderVecEnv
 
     env = make_config("nominal")
@@ -135,7 +135,7 @@ def test_ppo_trains_on_our_vector_env_by_default():
     assert type(model.get_env()) is LanderVecEnv and model.n_envs == 4
     assert model.get_env().num_envs == 4
     recorder = EpisodeRecorder(1, 8)
-    model.learn(total_timesteps=8 * env.max_steps, callback=_callback(recorder))
+    model.learn(total_timesteps=8 * env.max_steps, callback=episode_callback(recorder))
     assert len(recorder.rows) >= 8 and set(recorder.envs) == {0, 1, 2, 3}
     assert [r["episode"] for r in recorder.rows[:8]] == list(range(1, 9))
     sb3 = make_model("ppo", SMALL_PPO.replace(n_envs=2, vec_env="sb3"), env, 1)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from studies.cli import main
+from cli.main import main
 
 
 @dataclass

@@ -379,7 +379,7 @@ def lander_script() -> Path:
 
 @functools.cache
 def _subcommand_options() -> dict[str, frozenset[str]]:
-    from studies.cli import build_parser
+    from cli.main import build_parser
 
     for action in build_parser()._actions:
         if isinstance(action, argparse._SubParsersAction):
@@ -590,7 +590,7 @@ def run_server(entry: Entry, workspace: Workspace) -> None:
 
 def parse_lander(args: list[str], what: str) -> None:
     """``args`` (after ``lander``) parse with the real parser."""
-    from studies.cli import build_parser
+    from cli.main import build_parser
 
     err = io.StringIO()
     try:

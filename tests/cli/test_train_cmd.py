@@ -33,7 +33,7 @@ def _train(out: Path, episodes: int, *extra: str) -> list[str]:
 def test_a_second_writer_is_refused_while_the_first_runs(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
-    cmd = [sys.executable, "-m", "studies.cli"]
+    cmd = [sys.executable, "-m", "cli.main"]
     first = subprocess.Popen(
         [*cmd, *_train(out, 200, "--threads", "1")],
         env=env,

@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 from mlflow.tracking import MlflowClient
 
+from cli.main import main
 from dashboards.report import build_report, parallel_figure, study_storage, terminal_figure
-from studies.cli import main
 from studies.engine import SweepOptions, run_sweep
 from studies.errors import StudyError
 from studies.spec import parse_spec

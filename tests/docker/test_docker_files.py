@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 import yaml
 
-from studies.cli import build_parser
+from cli.main import build_parser
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCKER = ROOT / "docker"
@@ -25,6 +25,15 @@ SPECS = ROOT / "studies" / "specs"
 ENV = {"POSTGRES_USER": "u", "POSTGRES_PASSWORD": "p"}
 SERVICES = {"postgres", "mlflow", "ray-head", "ray-worker", "sweep"}
 PUBLISHED = {"mlflow": ["127.0.0.1:5000:5000"], "ray-head": ["127.0.0.1:8265:8265"]}
+
+
+def project_packages() -> list[str]:
+    """The top-level packages pyproject.toml installs (``include = ["lander*", ...]``)."""
+    import tomllib
+
+    data = tomllib.loads((Path(__file__).resolve().parents[2] / "pyproject.toml").read_text())
+    include = data["tool"]["setuptools"]["packages"]["find"]["include"]
+    return sorted({pattern.rstrip("*") for pattern in include})
 
 
 def _subst(text: str) -> str:
@@ -187,7 +196,7 @@ def dockerfile_problems(docker: Path, name: str, base_prefix: str) -> list[str]:
         problems.append(f'{name}: the project is not installed with pip install ".[dev]"')
     if '"torch==2.13.0"' not in text:
         problems.append(f"{name}: torch is not pinned to the Makefile's torch==2.13.0")
-    for package in ("lander", "agents", "studies", "dashboards"):
+    for package in project_packages():
         if f"COPY --chown=lander:lander {package} ./{package}" not in text:
             problems.append(f"{name}: package {package} is not copied into the image")
     entry = re.search(r"^ENTRYPOINT (.+)$", text, re.M)

@@ -15,7 +15,7 @@ import ray
 from mlflow.tracking import MlflowClient
 from optuna.trial import TrialState
 
-from studies.cli import main
+from cli.main import main
 from studies.engine import StudyDriver, SweepOptions, open_storage, run_sweep
 from studies.errors import StudyError
 from studies.spec import parse_spec
@@ -187,7 +187,7 @@ def test_unreachable_ray_address(tmp_path):
         [
             sys.executable,
             "-m",
-            "studies.cli",
+            "cli.main",
             "sweep",
             str(spec),
             "--root",
@@ -237,7 +237,7 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     log = (tmp_path / "driver.log").open("w")
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local Ray
     proc = subprocess.Popen(
-        [sys.executable, "-m", "studies.cli", "sweep", str(spec_path), "--root", str(tmp_path)],
+        [sys.executable, "-m", "cli.main", "sweep", str(spec_path), "--root", str(tmp_path)],
         stdout=log,
         stderr=subprocess.STDOUT,
         start_new_session=True,
@@ -354,7 +354,7 @@ def test_lander_ui_serves_the_store_on_loopback(tmp_path):
     uri = f"sqlite:///{tmp_path}/mlflow.db"
     open_tracking(uri)  # `lander ui` only reads: the store must exist
     proc = subprocess.Popen(
-        [sys.executable, "-m", "studies.cli", "ui", "--tracking-uri", uri, "--port", str(port)],
+        [sys.executable, "-m", "cli.main", "ui", "--tracking-uri", uri, "--port", str(port)],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
@@ -380,7 +380,7 @@ def test_lander_ui_serves_the_store_on_loopback(tmp_path):
 def test_appendix_a_spec_runs_on_a_tiny_budget(tmp_path):
     import tomllib
 
-    from studies.sweep_cmd import bundled_spec
+    from studies.spec_files import bundled_spec
 
     data = tomllib.loads(bundled_spec("appendix-a.toml").read_text())
     data.update(
@@ -463,7 +463,7 @@ def test_lander_dashboard_serves_the_study_on_loopback(tmp_path):
         [
             sys.executable,
             "-m",
-            "studies.cli",
+            "cli.main",
             "dashboard",
             "dash",
             "--storage",

@@ -6,10 +6,10 @@ import mlflow
 import pytest
 from mlflow.tracking import MlflowClient
 
-from studies.cli import main
+from cli.main import main
 from studies.eqlm_grid import load_grid_spec, parse_grid_spec, run_grid
 from studies.spec import SpecError
-from studies.sweep_cmd import bundled_spec
+from studies.spec_files import bundled_spec
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 from mlflow.tracking import MlflowClient
 
-from studies.cli import main
+from cli.main import main
 from studies.pareto import front_table, pareto_front, write_table
 
 

@@ -5,7 +5,7 @@ import textwrap
 import pytest
 
 from studies.spec import SpecError, load_spec, parse_spec
-from studies.sweep_cmd import bundled_spec
+from studies.spec_files import bundled_spec
 
 BASE = {
     "name": "t",

@@ -1,4 +1,8 @@
-"""The ``lander`` command line."""
+"""The ``lander`` command line: the parser of every subcommand, and the error contract.
+
+Bad input exits 2 with one line on stderr naming the option or field; an interrupt exits
+130; anything else is a bug, reported on one line with exit status 1.
+"""
 
 from __future__ import annotations
 
@@ -7,18 +11,23 @@ import os
 import sys
 from collections.abc import Sequence
 
-from studies.cli_args import nonnegative_int, positive_int
+from cli import (
+    changed_env,
+    dashboard,
+    demos,
+    export,
+    pareto,
+    report,
+    rollout,
+    sweep,
+    train,
+    ui,
+)
 from studies.errors import StudyError
 
-
-def _cmd_rollout(args: argparse.Namespace) -> int:
-    from lander.rollout import random_rollout
-    from lander.stats import terminal_table_markdown
-
-    frame = random_rollout(args.episodes, scenario=args.scenario, seed=args.seed)
-    print(f"Random policy, scenario {args.scenario!r}, {args.episodes} episodes:\n")
-    print(terminal_table_markdown(frame))
-    return 0
+COMMANDS = (rollout, train, demos, report, dashboard, sweep, export, changed_env, ui, pareto)
+"""The subcommand modules, in the order ``lander --help`` lists them; each has
+``add_parser(sub)`` (``sweep`` adds ``sweep`` and ``quickstart``)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,22 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="lander", description="Sweeps and studies of RL agents for Mars powered descent."
     )
     sub = parser.add_subparsers(dest="command", required=True)
-
-    from lander.config import SCENARIOS
-
-    p = sub.add_parser("rollout", help="fly random-policy episodes, print the terminal table")
-    p.add_argument("--episodes", type=positive_int, default=200, help="episodes to fly")
-    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="nominal")
-    p.add_argument("--seed", type=nonnegative_int, default=0)
-    p.set_defaults(func=_cmd_rollout)
-
-    from studies import demos_cmd, pareto_cmd, report_cmd, sweep_cmd, train_cmd
-
-    train_cmd.add_parser(sub)
-    demos_cmd.add_parser(sub)
-    report_cmd.add_parsers(sub)
-    sweep_cmd.add_parsers(sub)
-    pareto_cmd.add_pareto_parser(sub)
+    for command in COMMANDS:
+        command.add_parser(sub)
     return parser
 
 

@@ -31,10 +31,11 @@ from agents.config import PRESET_ENVIRONMENTS, AgentConfigError
 from agents.dqn import CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, DQNTrainer
 from agents.evaluate import evaluate, greedy_policy
 from agents.registry import all_presets, check_env_id, kind_of, save_weights
+from cli import options
+from cli.args import existing_file, nonnegative_int, output_dir, positive_int
 from lander.config import SCENARIOS, EnvConfig, make_config
 from lander.demo_file import load_demonstrations
 from lander.stats import terminal_table_markdown
-from studies.cli_args import existing_file, nonnegative_int, output_dir, positive_int
 
 LOCK_NAME = ".lock"
 
@@ -73,7 +74,11 @@ def parse_assignments(items: list[str], option: str) -> dict[str, Any]:
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser("train", help="train seeds of an agent preset (DQN, PPO, SB3 DQN)")
+    p = sub.add_parser(
+        "train",
+        parents=[options.threads()],
+        help="train seeds of an agent preset (DQN, PPO, SB3 DQN)",
+    )
     p.add_argument("--preset", choices=all_presets(), default="reward-optimised")
     p.add_argument(
         "--env-id",
@@ -119,7 +124,6 @@ def add_parser(sub: Any) -> None:
         help="continue the DQN run stored in --out (from checkpoint.pt, or checkpoint.prev.pt "
         "if that is damaged); refused when --out holds no checkpoint",
     )
-    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (>= 1)")
     p.add_argument(
         "--agent",
         action="append",

@@ -7,20 +7,22 @@ the same as in the HTML report.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
-from studies.cli_args import output_file
-from studies.stores import default_tracking_uri, open_tracking
+from cli import options
+from cli.args import output_file
+from studies.stores import default_tracking_uri, experiment_id, open_tracking
 
 SHORT_DEFAULT = "mean_xy_pos,max_xy_pos,mean_xy_vel,max_xy_vel,mean_z_vel,max_z_vel"
 
 
-def add_pareto_parser(sub: Any) -> None:
-    p = sub.add_parser("pareto", help="non-dominated runs of an experiment as a Table 6.2")
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "pareto",
+        parents=[options.tracking_uri("MLflow store (default ROOT/mlflow.db)"), options.root()],
+        help="non-dominated runs of an experiment as a Table 6.2",
+    )
     p.add_argument("--experiment", required=True, help="MLflow experiment (= study name)")
-    p.add_argument("--tracking-uri", default=None, help="MLflow store (default ROOT/mlflow.db)")
-    p.add_argument("--root", type=Path, default=Path("runs"))
     p.add_argument(
         "--objectives",
         default=SHORT_DEFAULT,
@@ -34,23 +36,10 @@ def add_pareto_parser(sub: Any) -> None:
     p.add_argument(
         "--plot", type=output_file, default=None, help="pairwise scatter PNG of the front"
     )
-    p.set_defaults(func=cmd_pareto)
+    p.set_defaults(func=run)
 
 
-def experiment_id(client: Any, experiment: str, uri: str) -> str:
-    """The id of ``experiment``; a ValueError listing the experiments if there is none."""
-    from studies.stores import mask_url
-
-    found = client.get_experiment_by_name(experiment)
-    if found is None:
-        names = sorted(e.name for e in client.search_experiments())
-        raise ValueError(
-            f"--experiment {experiment!r} is not in {mask_url(uri)}; available: {names}"
-        )
-    return str(found.experiment_id)
-
-
-def cmd_pareto(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     from studies.pareto import (
         TABLE_TITLE,
         counted_runs,

@@ -10,7 +10,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from studies.cli_args import int_at_least, output_file
+from cli.args import int_at_least, output_file
 
 
 def add_parser(sub: Any) -> None:

@@ -1,0 +1,1 @@
+"""The ``lander`` command: one module per subcommand, the only layer above dashboards/."""

@@ -1,0 +1,83 @@
+"""The options several commands share, each defined once as an argparse parent parser.
+
+``--root``, ``--storage``, ``--tracking-uri``, ``--ray-address`` and ``--threads`` have
+one name, type and default each, here. A command lists the ones it takes in
+``sub.add_parser(..., parents=[...])``, so a command can only read a shared option it
+defines. The help text may say what the default means for that command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import Any
+
+from cli.args import positive_int
+from studies.errors import StudyError
+from studies.stores import open_tracking
+
+DEFAULT_ROOT = Path("runs")
+"""Where the default storages live (``ROOT/optuna.db``, ``ROOT/mlflow.db``)."""
+
+
+def _parent() -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(add_help=False)
+
+
+def root(help: str | None = None) -> argparse.ArgumentParser:
+    """``--root ROOT``: the folder of the default storages (default ``runs``)."""
+    p = _parent()
+    p.add_argument("--root", type=Path, default=DEFAULT_ROOT, help=help)
+    return p
+
+
+def storage(help: str | None) -> argparse.ArgumentParser:
+    """``--storage URL``: an Optuna storage (default: decided by the command)."""
+    p = _parent()
+    p.add_argument("--storage", default=None, help=help)
+    return p
+
+
+def tracking_uri(help: str | None = None) -> argparse.ArgumentParser:
+    """``--tracking-uri URI``: an MLflow tracking store (default: decided by the command)."""
+    p = _parent()
+    p.add_argument("--tracking-uri", default=None, help=help)
+    return p
+
+
+def ray_address() -> argparse.ArgumentParser:
+    """``--ray-address HOST:PORT``: a Ray cluster to join (default ``RAY_ADDRESS``)."""
+    p = _parent()
+    p.add_argument(
+        "--ray-address",
+        default=os.environ.get("RAY_ADDRESS"),
+        help="join a Ray cluster, HOST:PORT (default: RAY_ADDRESS, else a local Ray)",
+    )
+    return p
+
+
+def threads() -> argparse.ArgumentParser:
+    """``--threads N``: torch threads of this process (default 1)."""
+    p = _parent()
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (>= 1)")
+    return p
+
+
+def open_existing_tracking(uri: str, option: str) -> Any:
+    """The MLflow client of an existing store; errors name ``option``, which gave ``uri``."""
+    try:
+        return open_tracking(uri, create=False)
+    except StudyError as exc:
+        raise StudyError(f"{option}: {exc}") from None
+
+
+__all__ = [
+    "DEFAULT_ROOT",
+    "open_existing_tracking",
+    "ray_address",
+    "root",
+    "storage",
+    "threads",
+    "tracking_uri",
+]

@@ -1,0 +1,229 @@
+"""``lander sweep`` and ``lander quickstart``: run or resume a study from a TOML spec.
+
+A TPE/grid spec runs on the Optuna engine, an eqlm-grid spec on the grid runner. Every
+input (spec, options, stores, Ray address) is checked before any work starts, so that bad
+input is one line on stderr, exit status 2, and nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from cli import options
+from cli.args import positive_int
+from studies.errors import StudyError
+from studies.spec import StudySpec
+from studies.stores import (
+    check_ray_address,
+    check_storage_url,
+    check_tracking_uri,
+    default_storage,
+    default_tracking_uri,
+    mask_url,
+)
+
+
+def pretrain_init(text: str) -> tuple[int, int]:
+    """``P,I``: a (pretraining run, initialisation) pair of the grid, e.g. ``3,5``."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 2 or not all(p.isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected PRETRAIN,INIT (two integers >= 0), e.g. 3,5"
+        )
+    return int(parts[0]), int(parts[1])
+
+
+def _sweep_parents() -> list[argparse.ArgumentParser]:
+    return [
+        options.storage("Optuna storage URL or journal:PATH"),
+        options.tracking_uri("MLflow tracking URI"),
+        options.ray_address(),
+        options.root("folder of the default storages (default: runs/)"),
+    ]
+
+
+def _n_trials(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--n-trials",
+        type=positive_int,
+        default=None,
+        help="override the spec's trial count (>= 1)",
+    )
+
+
+def add_parser(sub: Any) -> None:
+    """``sweep`` and ``quickstart`` (the bundled quickstart spec, same options)."""
+    p = sub.add_parser(
+        "sweep", parents=_sweep_parents(), help="run or resume a study from a TOML spec"
+    )
+    p.add_argument("spec", type=Path, help="study spec (see studies/specs/)")
+    _n_trials(p)
+    p.add_argument(
+        "--refine",
+        type=pretrain_init,
+        default=None,
+        metavar="P,I",
+        help="eqlm-grid only: run more update seeds for pretraining run P, init I",
+    )
+    p.add_argument(
+        "--extra-seeds",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="eqlm-grid with --refine: how many more seeds (default 32)",
+    )
+    p.set_defaults(func=run)
+
+    q = sub.add_parser(
+        "quickstart",
+        parents=_sweep_parents(),
+        help="a small real TPE sweep on embedded defaults",
+    )
+    _n_trials(q)
+    q.set_defaults(func=run_quickstart, spec=None, refine=None, extra_seeds=None)
+
+
+def _bar(total: int) -> Any:
+    bar = tqdm(total=total, unit="trial", desc="sweep", dynamic_ncols=True)
+
+    def update(p: Any) -> None:
+        bar.total = p.total
+        bar.update(p.done - bar.n)
+        best = "-" if p.best is None else f"{p.best:.3f}"
+        bar.set_postfix(running=p.running, best=best, seeds_per_s=f"{p.seeds_per_s:.2f}")
+
+    return bar, update
+
+
+def _root_option(root: Path) -> str:
+    return "" if root == options.DEFAULT_ROOT else f" --root {root}"
+
+
+def _store_option(option: str, url: str, default: str, root: Path) -> str:
+    """The option a later command needs to find ``url`` (nothing for the default)."""
+    return _root_option(root) if url == default else f" {option} {mask_url(url)}"
+
+
+def run(args: argparse.Namespace) -> int:
+    from studies.eqlm_grid import GridSpec
+    from studies.spec_files import read_spec
+
+    spec = read_spec(args.spec)
+    if isinstance(spec, GridSpec):
+        return _run_grid(args, spec)
+    if args.refine is not None or args.extra_seeds is not None:
+        raise ValueError(
+            f"--refine/--extra-seeds: only for an eqlm-grid spec; {args.spec} is a {spec.kind} spec"
+        )
+    assert isinstance(spec, StudySpec)
+    storage = args.storage or spec.storage or default_storage(args.root)
+    tracking = args.tracking_uri or spec.tracking_uri or default_tracking_uri(args.root)
+    check_storage_url(storage, "--storage" if args.storage else f"{args.spec}: storage")
+    check_tracking_uri(
+        tracking, "--tracking-uri" if args.tracking_uri else f"{args.spec}: tracking_uri"
+    )
+    check_ray_address(args.ray_address)
+
+    from studies.engine import SweepOptions, run_sweep
+
+    sweep_options = SweepOptions(args.n_trials, storage, tracking, args.ray_address, args.root)
+    bar, update = _bar(sweep_options.n_trials or spec.total_trials)
+    try:
+        summary = run_sweep(spec, sweep_options, update)
+    finally:
+        bar.close()
+    name, root = summary.study_name, args.root
+    at_storage = _store_option("--storage", storage, default_storage(root), root)
+    at_tracking = _store_option("--tracking-uri", tracking, default_tracking_uri(root), root)
+    print(f"\nstudy {name!r}: {summary.finished} trials finished")
+    if summary.best_value is not None:
+        print(f"best loss {summary.best_value:.4f} with {summary.best_params}")
+    print(f"Optuna storage: {mask_url(summary.storage)}")
+    print(f"MLflow store:   {mask_url(summary.tracking_uri)} (experiment {summary.experiment_id})")
+    print(f"MLflow UI:        lander ui{at_tracking}")
+    print(f"trials table:     lander export {name}{at_storage} --out {root}/{name}-trials.md")
+    print(f"HTML report:      lander report --experiment {name}{at_tracking} --out {root}/report")
+    print(f"Optuna dashboard: lander dashboard {name}{at_storage}")
+    if "***" in at_storage + at_tracking:
+        print("(*** stands for your password: type the full URL)")
+    return 0
+
+
+class _GridProgress:
+    """One bar per phase: pretraining episodes, then grid cells."""
+
+    def __init__(self) -> None:
+        self.bar: Any = None
+        self.phase: str | None = None
+
+    def __call__(self, phase: str, done: int, total: int) -> None:
+        if phase != self.phase:
+            self.close()
+            unit, desc = ("episode", "pretraining") if phase == "pretrain" else ("cell", "cells")
+            self.bar = tqdm(total=total, initial=done, unit=unit, desc=desc, dynamic_ncols=True)
+            self.phase = phase
+        self.bar.total = total
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _run_grid(args: argparse.Namespace, spec: Any) -> int:
+    from studies.eqlm_grid import check_refine, run_grid
+
+    for option, value in (("--n-trials", args.n_trials), ("--storage", args.storage)):
+        if value is not None:
+            raise ValueError(f"{option}: not used by an eqlm-grid spec ({args.spec})")
+    if args.extra_seeds is not None and args.refine is None:
+        raise ValueError("--extra-seeds: needs --refine P,I (the pair to give more seeds)")
+    extra_seeds = 32 if args.extra_seeds is None else args.extra_seeds
+    check_refine(spec, args.refine, extra_seeds)
+    if spec.pretrain.demos is not None and not Path(spec.pretrain.demos).is_file():
+        raise StudyError(
+            f"{args.spec}: pretrain.demos = {spec.pretrain.demos!r} does not exist "
+            "(make it with `lander demos --state raw --out FILE`)"
+        )
+    uri = args.tracking_uri or spec.tracking_uri or default_tracking_uri(args.root)
+    check_tracking_uri(uri, "--tracking-uri" if args.tracking_uri else f"{args.spec}: tracking_uri")
+    check_ray_address(args.ray_address)
+    bars = _GridProgress()
+    try:
+        result = run_grid(
+            spec,
+            uri,
+            args.root,
+            args.ray_address,
+            bars,
+            refine=args.refine,
+            extra_seeds=extra_seeds,
+        )
+    finally:
+        bars.close()
+    root, name = args.root, spec.name
+    at = _store_option("--tracking-uri", uri, default_tracking_uri(root), root)
+    print(
+        f"\ngrid {name!r}: {result['cells_finished']} cells finished "
+        f"({result['cells_run']} run now), {result['pretrain_runs']} pretraining runs"
+    )
+    print(f"MLflow store: {mask_url(uri)} (experiment {result['experiment_id']})")
+    print(f"Pareto table: lander pareto --experiment {name}{at} --format md")
+    print(f"HTML report:  lander report --experiment {name}{at} --out {root}/report")
+    print(f"MLflow UI:    lander ui{at}")
+    if args.refine is None:
+        more = f"lander sweep {args.spec} --refine P,I --extra-seeds N{_root_option(root)}"
+        print(f"more seeds:   {more}")
+    return 0
+
+
+def run_quickstart(args: argparse.Namespace) -> int:
+    from studies.spec_files import bundled_spec
+
+    args.spec = bundled_spec("quickstart.toml")
+    return run(args)

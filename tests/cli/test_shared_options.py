@@ -1,0 +1,119 @@
+"""The shared options: each defined once (cli/options.py), and never read undefined.
+
+Every ``args.NAME`` a command module reads must be an option or default of each command
+that module serves; ``--root``, ``--storage``, ``--tracking-uri``, ``--ray-address`` and
+``--threads`` are added only by cli/options.py's parent parsers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+from collections import defaultdict
+from pathlib import Path
+
+from cli.main import build_parser
+
+CLI = Path(__file__).resolve().parents[2] / "cli"
+SHARED = ("--root", "--storage", "--tracking-uri", "--ray-address", "--threads")
+
+
+def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    raise AssertionError("the lander parser has no subcommands")
+
+
+def _defined(parser: argparse.ArgumentParser) -> set[str]:
+    return {a.dest for a in parser._actions} | set(parser._defaults) | {"command"}
+
+
+def _reads(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    return {
+        node.attr
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Attribute)
+        and isinstance(node.ctx, ast.Load)
+        and isinstance(node.value, ast.Name)
+        and node.value.id == "args"
+    }
+
+
+def _commands_by_module() -> dict[str, list[tuple[str, argparse.ArgumentParser]]]:
+    by_module: dict[str, list[tuple[str, argparse.ArgumentParser]]] = defaultdict(list)
+    for name, sub in _subparsers(build_parser()).items():
+        by_module[sub.get_default("func").__module__].append((name, sub))
+    return dict(by_module)
+
+
+def undefined_reads() -> list[str]:
+    problems = []
+    for module, commands in _commands_by_module().items():
+        reads = _reads(CLI / f"{module.removeprefix('cli.')}.py")
+        for name, sub in commands:
+            missing = sorted(reads - _defined(sub))
+            if missing:
+                problems.append(f"{module} reads {missing}, which `lander {name}` does not define")
+    return problems
+
+
+def test_every_command_has_its_own_module():
+    modules = _commands_by_module()
+    assert sorted(modules) == [
+        "cli.changed_env",
+        "cli.dashboard",
+        "cli.demos",
+        "cli.export",
+        "cli.pareto",
+        "cli.report",
+        "cli.rollout",
+        "cli.sweep",
+        "cli.train",
+        "cli.ui",
+    ]
+    assert sorted(n for n, _ in modules["cli.sweep"]) == ["quickstart", "sweep"]
+
+
+def test_no_command_reads_an_option_it_does_not_define():
+    assert undefined_reads() == []
+
+
+def test_a_command_without_its_shared_option_is_caught(monkeypatch):
+    from cli import options
+
+    monkeypatch.setattr(options, "root", lambda help=None: argparse.ArgumentParser(add_help=False))
+    missing = sorted(undefined_reads())
+    assert len(missing) == 8
+    for module, command in [
+        ("changed_env", "changed-env"),
+        ("dashboard", "dashboard"),
+        ("export", "export"),
+        ("pareto", "pareto"),
+        ("report", "report"),
+        ("sweep", "quickstart"),
+        ("sweep", "sweep"),
+        ("ui", "ui"),
+    ]:
+        assert f"cli.{module} reads ['root'], which `lander {command}` does not define" in missing
+
+
+def _added_options(path: Path) -> list[str]:
+    return [
+        node.args[0].value
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.Call)
+        and isinstance(node.func, ast.Attribute)
+        and node.func.attr == "add_argument"
+        and node.args
+        and isinstance(node.args[0], ast.Constant)
+    ]
+
+
+def test_shared_options_are_added_only_by_cli_options():
+    assert sorted(_added_options(CLI / "options.py")) == sorted(SHARED)
+    others = {p.name: _added_options(p) for p in sorted(CLI.glob("*.py")) if p.name != "options.py"}
+    assert len([n for n, added in others.items() if added]) == 10  # the command modules
+    shared = {n: [o for o in added if o in SHARED] for n, added in others.items()}
+    assert {n: found for n, found in shared.items() if found} == {}
