@@ -28,9 +28,18 @@ def add_parser(sub: Any) -> None:
     c.add_argument(
         "--max-exponent", type=positive_int, default=8, help="N_ep = 2^1 .. 2^max (>= 1)"
     )
-    c.add_argument("--seeds", type=positive_int, default=10, help="update seeds (>= 1)")
+    c.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=10,
+        help="how many update seeds, 0 .. N-1 (>= 1; a count, not a list as in train)",
+    )
     c.add_argument("--test-episodes", type=positive_int, default=500, help="test episodes (>= 1)")
-    c.add_argument("--terminal-descent", action="store_true")
+    c.add_argument(
+        "--terminal-descent",
+        action="store_true",
+        help="hand over to the optimiser at 10 m for the last part of the descent",
+    )
     c.add_argument("--out", type=output_dir, required=True, help="folder for the results")
     c.set_defaults(func=run)
 

@@ -68,7 +68,10 @@ def run(args: argparse.Namespace) -> int:
     code = "from cli.dashboard import dashboard_child; dashboard_child()"
     os.environ[_STORAGE_ENV] = url
     try:
-        return run_server([sys.executable, "-c", code, "127.0.0.1", str(args.port)])
+        return run_server(
+            [sys.executable, "-c", code, "127.0.0.1", str(args.port)],
+            ready_url=f"http://127.0.0.1:{args.port}/",
+        )
     finally:
         os.environ.pop(_STORAGE_ENV, None)
 

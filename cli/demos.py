@@ -18,8 +18,19 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--out", type=output_file, default=Path("runs/demos.npz"), help="demonstration file"
     )
-    p.add_argument("--state", choices=["shaped", "raw"], default="shaped")
-    p.add_argument("--tz-constraint", choices=["thesis", "lossless", "off"], default="thesis")
+    p.add_argument(
+        "--state",
+        choices=["shaped", "raw"],
+        default="shaped",
+        help="observation type stored in the file; it must match the agent's (default: shaped)",
+    )
+    p.add_argument(
+        "--tz-constraint",
+        choices=["thesis", "lossless", "off"],
+        default="thesis",
+        help="vertical thrust limit: the thesis's Eq. 5.26, the physical form, or none "
+        "(default: thesis; docs/guidance.md)",
+    )
     p.add_argument(
         "--nodes", type=int_at_least(5), default=100, help="time steps of the optimiser (>= 5)"
     )

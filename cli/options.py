@@ -28,7 +28,13 @@ def _parent() -> argparse.ArgumentParser:
 def root(help: str | None = None) -> argparse.ArgumentParser:
     """``--root ROOT``: the folder of the default storages (default ``runs``)."""
     p = _parent()
-    p.add_argument("--root", type=Path, default=DEFAULT_ROOT, help=help)
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=DEFAULT_ROOT,
+        help=help
+        or "folder of the default stores ROOT/optuna.db and ROOT/mlflow.db (default: runs)",
+    )
     return p
 
 
@@ -42,7 +48,11 @@ def storage(help: str | None) -> argparse.ArgumentParser:
 def tracking_uri(help: str | None = None) -> argparse.ArgumentParser:
     """``--tracking-uri URI``: an MLflow tracking store (default: decided by the command)."""
     p = _parent()
-    p.add_argument("--tracking-uri", default=None, help=help)
+    p.add_argument(
+        "--tracking-uri",
+        default=None,
+        help=help or "MLflow tracking URI (default: sqlite:////ABS/ROOT/mlflow.db)",
+    )
     return p
 
 

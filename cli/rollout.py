@@ -12,8 +12,12 @@ from lander.config import SCENARIOS
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("rollout", help="fly random-policy episodes, print the terminal table")
     p.add_argument("--episodes", type=positive_int, default=200, help="episodes to fly")
-    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="nominal")
-    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument(
+        "--scenario", choices=sorted(SCENARIOS), default="nominal", help="(default: nominal)"
+    )
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=0, help="first episode's seed (default 0)"
+    )
     p.set_defaults(func=run)
 
 

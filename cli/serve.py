@@ -13,6 +13,8 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Sequence
 from types import FrameType
 
@@ -44,14 +46,52 @@ def stop_group(proc: subprocess.Popen[bytes]) -> None:
         return
 
 
-def run_server(cmd: Sequence[str]) -> int:
+READY_TIMEOUT_S = 300.0
+"""How long to wait for a server's first answer before saying it has not answered yet."""
+
+
+def _announce_when_ready(url: str, shown: str, proc: subprocess.Popen[bytes]) -> None:
+    """Print ``ready: SHOWN`` once ``url`` answers (any HTTP status), so the user knows when
+    to open it."""
+    import urllib.error
+    import urllib.request
+
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            with urllib.request.urlopen(url, timeout=2.0):
+                pass
+        except urllib.error.HTTPError:
+            pass  # it answers; the status is the page's business
+        except OSError:
+            time.sleep(0.5)
+            continue
+        print(f"ready: {shown}", flush=True)
+        return
+    if proc.poll() is None:
+        print(f"{url} has not answered after {READY_TIMEOUT_S:.0f} s; still waiting", flush=True)
+
+
+def run_server(
+    cmd: Sequence[str], ready_url: str | None = None, shown_url: str | None = None
+) -> int:
     """Run ``cmd`` until it exits or we are told to stop; returns its exit status.
+
+    Args:
+        cmd: the server's command line.
+        ready_url: if given, a line ``ready: SHOWN_URL`` is printed once it first answers.
+        shown_url: the address to show in that line (default ``ready_url``).
 
     Returns 0 when stopped by SIGTERM/SIGHUP or Ctrl-C (stopping is what the user asked
     for), else the server's own exit status.
     """
     sys.stdout.flush()
     proc = subprocess.Popen(list(cmd), start_new_session=True, preexec_fn=_die_with_parent)
+    if ready_url is not None:
+        shown = shown_url or ready_url
+        threading.Thread(
+            target=_announce_when_ready, args=(ready_url, shown, proc), daemon=True
+        ).start()
     stopped = False
 
     def forward(signum: int, frame: FrameType | None) -> None:

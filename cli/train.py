@@ -95,7 +95,8 @@ def add_parser(sub: Any) -> None:
         "--scenario",
         choices=sorted(SCENARIOS),
         default=None,
-        help="environment scenario (default: the preset's)",
+        help="environment scenario (default: the preset's); another scenario brings its "
+        "own environment, and the preset keeps only its observation type",
     )
     p.add_argument(
         "--episodes", type=positive_int, default=4000, help="training episodes per seed (>= 1)"
@@ -156,6 +157,10 @@ def build_configs(args: argparse.Namespace) -> tuple[Any, EnvConfig]:
         raise AgentConfigError(f"--agent: {exc}") from None
     scenario, env_overrides = PRESET_ENVIRONMENTS.get(args.preset, ("nominal", {}))
     overrides = dict(env_overrides)
+    if args.scenario is not None and args.scenario != scenario:
+        # Another scenario brings its own environment (e.g. the 10.6 kN lateral thrust of
+        # the demonstrations); the preset keeps only its observation type.
+        overrides = {k: v for k, v in overrides.items() if k == "observation"}
     if args.state is not None:
         overrides["observation"] = args.state
     overrides.update(parse_assignments(args.env, "--env"))

@@ -24,7 +24,7 @@ def add_parser(sub: Any) -> None:
         parents=[options.tracking_uri(), options.root()],
         help="open the MLflow UI on the project's store (127.0.0.1)",
     )
-    u.add_argument("--port", type=port, default=5000)
+    u.add_argument("--port", type=port, default=5000, help="port on 127.0.0.1 (default 5000)")
     u.add_argument(
         "--workers",
         type=positive_int,
@@ -50,7 +50,11 @@ def run(args: argparse.Namespace) -> int:
     options.open_existing_tracking(uri, "--tracking-uri" if args.tracking_uri else "--root")
     _port_free(args.port)
     url = f"http://127.0.0.1:{args.port}/{UI_LANDING}"
-    print(f"MLflow UI on {url} (store {mask_url(uri)}); Ctrl-C stops it", flush=True)
+    print(
+        f"MLflow UI on {url} (store {mask_url(uri)}); starting, a 'ready' line follows; "
+        "Ctrl-C stops it",
+        flush=True,
+    )
     cmd = [
         sys.executable,
         "-m",
@@ -65,4 +69,4 @@ def run(args: argparse.Namespace) -> int:
         "--workers",
         str(args.workers),
     ]
-    return run_server(cmd)
+    return run_server(cmd, ready_url=f"http://127.0.0.1:{args.port}/health", shown_url=url)

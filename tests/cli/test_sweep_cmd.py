@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -203,15 +204,20 @@ def test_ui_serves_and_sigterm_stops_the_server_and_its_workers(tmp_path: Path) 
         assert proc.stdout is not None
         first = proc.stdout.readline()
         assert f"http://127.0.0.1:{port}/#/experiments?workflowType=machine_learning" in first
-        deadline, status = time.monotonic() + 120, None
-        while time.monotonic() < deadline and status is None:
-            assert proc.poll() is None, proc.stdout.read()
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
-                    status = r.status
-            except OSError:
-                time.sleep(0.5)
-        assert status == 200
+        # lander says when the server answers; it must answer then.
+        ready = f"ready: http://127.0.0.1:{port}/#/experiments?workflowType=machine_learning"
+        seen: list[str] = []
+        reader = threading.Thread(
+            target=lambda: seen.extend(iter(proc.stdout.readline, "")), daemon=True
+        )
+        reader.start()
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not any(s.startswith(ready) for s in seen):
+            assert proc.poll() is None, seen
+            time.sleep(0.2)
+        assert any(s.startswith(ready) for s in seen), seen
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5) as r:
+            assert r.status == 200
         children = _descendants(proc.pid)
         assert children  # the server (and its workers) run as children of lander
         proc.send_signal(signal.SIGTERM)
