@@ -2,12 +2,15 @@
 
 A TPE/grid spec runs on the Optuna engine, an eqlm-grid spec on the grid runner. Every
 input (spec, options, stores, Ray address) is checked before any work starts, so that bad
-input is one line on stderr, exit status 2, and nothing written.
+input is one line on stderr, exit status 2, and nothing written; a study that already has
+its trial count says so and starts no Ray. Ctrl-C, SIGTERM and SIGHUP stop a sweep cleanly:
+its running trials are marked interrupted and re-queued, and it exits 130.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -128,12 +131,29 @@ def run(args: argparse.Namespace) -> int:
     )
     check_ray_address(args.ray_address)
 
-    from studies.engine import SweepOptions, run_sweep
+    from studies.engine import StudyDriver, SweepInterrupted, SweepOptions
 
     sweep_options = SweepOptions(args.n_trials, storage, tracking, args.ray_address, args.root)
-    bar, update = _bar(sweep_options.n_trials or spec.total_trials)
+    # Opens the stores and checks the study (changed spec, another driver) before Ray starts.
+    driver = StudyDriver(spec, sweep_options)
+    if driver.nothing_to_run():
+        have = driver.finished()
+        print(
+            f"study {spec.name!r} already has {have} of {driver.n_trials} trials; nothing to "
+            "run (raise --n-trials to run more)"
+        )
+        return 0
+    bar, update = _bar(driver.n_trials)
     try:
-        summary = run_sweep(spec, sweep_options, update)
+        summary = driver.run(update)
+    except SweepInterrupted as stop:
+        bar.close()
+        print(
+            f"lander {args.command}: interrupted; {stop.interrupted} running trials marked "
+            "interrupted and re-queued; run the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
     finally:
         bar.close()
     name, root = summary.study_name, args.root

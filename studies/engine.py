@@ -8,18 +8,24 @@ CI), tells Optuna, and closes the parent run. Running the same command again res
 finished trials are kept; trials a killed driver left RUNNING are failed, marked
 ``interrupted`` and their parameters re-enqueued, so nothing counts twice. A driver holds
 the study's lease (studies/driver_lease.py) while it runs, so a second driver on the same
-study is refused instead of failing the first one's trials.
+study is refused instead of failing the first one's trials. The stores and the study are
+checked before Ray starts, and Ray starts only when there is a trial to run. Ctrl-C,
+SIGTERM and SIGHUP stop the driver the same way: its running trials are marked as a killed
+driver's would be on resume, and :class:`SweepInterrupted` says how many.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
+import signal
 import socket
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -81,16 +87,17 @@ MAX_REASKS = 10
 # ----------------------------------------------------------------------- storages
 
 
-def ensure_ray(address: str | None) -> None:
+def ensure_ray(address: str | None) -> bool:
     """Start a local Ray, or join ``address`` (or RAY_ADDRESS); reuse one already running.
 
     A ``host:port`` address is probed with a plain TCP connect first, so that an
     unreachable cluster is a one-line error in seconds rather than a minute of retries.
+    Returns whether this call connected (False: a Ray was already initialised).
     """
     import ray
 
     if ray.is_initialized():
-        return
+        return False
     address = address or os.environ.get("RAY_ADDRESS") or None
     if address in (None, "local"):
         kwargs: dict[str, Any] = {"address": "local", "_node_ip_address": "127.0.0.1"}
@@ -108,6 +115,7 @@ def ensure_ray(address: str | None) -> None:
             from studies.ray_reaper import start_reaper
 
             start_reaper(os.getpid(), str(session_dir))
+    return True
 
 
 def _probe(address: str) -> None:
@@ -242,13 +250,26 @@ class StudyDriver:
                 f"spec {spec.name!r}: demos = {spec.demos!r} does not exist "
                 "(make it with `lander demos --out FILE`)"
             )
+        address = self.ray_address or os.environ.get("RAY_ADDRESS") or None
+        if address not in (None, "local"):
+            _probe(address)  # a cheap TCP check; Ray itself starts only when there is work
         self.storage = open_storage(self.storage_url)
         self.client = open_tracking(self.tracking_uri)
-        ensure_ray(self.ray_address)
-        self.study = self._load_study()
+        self.study = self._load_study()  # refuses a changed spec or a held study
         self.experiment_id = self._experiment()
         self.lease: Lease | None = None
         self.stopped: str | None = None
+        self.interrupted: int | None = None
+        """Trials this driver marked interrupted when it was stopped (None: not stopped)."""
+        self._refs: dict[Any, _InFlight] = {}
+
+    def finished(self) -> int:
+        """How many trials of the study count (see :func:`_finished`)."""
+        return len(_finished(self.study.get_trials(deepcopy=False)))
+
+    def nothing_to_run(self) -> bool:
+        """Whether the study already has its trial count (no Ray is needed)."""
+        return self.finished() >= self.n_trials
 
     def _load_study(self) -> optuna.Study:
         names = {s.study_name for s in optuna.get_all_study_summaries(self.storage)}
@@ -513,19 +534,49 @@ class StudyDriver:
     # ------------------------------------------------------------------ loop
 
     def run(self, progress: Callable[[Progress], None] | None = None) -> SweepSummary:
+        """Run the study to its trial count. Ray starts only when there is a trial to run.
 
+        SIGTERM and SIGHUP stop the driver like Ctrl-C: the trials in flight are failed,
+        marked ``interrupted`` and re-enqueued (as :meth:`recover` does for a killed
+        driver), the lease is released and :class:`SweepInterrupted` is raised.
+        """
         self.lease = Lease.acquire(self.study)
+        started_ray = False
         try:
-            return self._run(progress)
+            self.recover()
+            if self.nothing_to_run():
+                return self._summary()
+            started_ray = ensure_ray(self.ray_address)
+            with _signals_interrupt():
+                try:
+                    return self._run(progress)
+                except KeyboardInterrupt:
+                    with _signals_ignored():
+                        self.interrupted = self._stop_in_flight()
+                        raise SweepInterrupted(self.interrupted) from None
         finally:
             self.lease.release()
+            if started_ray and self.interrupted is not None:
+                import ray
+
+                ray.shutdown()
+
+    def _stop_in_flight(self) -> int:
+        """Cancel this driver's Ray tasks and mark its running trials interrupted."""
+        import ray
+
+        for ref in self._refs:
+            # Already finished, or Ray is going away: nothing to cancel.
+            with contextlib.suppress(Exception):
+                ray.cancel(ref, force=True)
+        return self.recover()
 
     def _run(self, progress: Callable[[Progress], None] | None) -> SweepSummary:
         import ray
 
         assert self.lease is not None
-        self.recover()
         inflight: dict[Any, _InFlight] = {}  # ref -> job
+        self._refs = inflight
         jobs: list[_InFlight] = []
         seeds_done, t0 = 0, time.perf_counter()
         while True:
@@ -570,14 +621,16 @@ class StudyDriver:
                 if len(job.results) == len(job.refs):
                     self._complete(job)
                     jobs.remove(job)
-        finished = _finished(self.study.get_trials(deepcopy=False))
+        return self._summary()
+
+    def _summary(self) -> SweepSummary:
         best = self._best_trial()
         return SweepSummary(
             self.spec.name,
             mask_url(self.storage_url),
             mask_url(self.tracking_uri),
             self.experiment_id,
-            len(finished),
+            self.finished(),
             None if best is None else best.value,
             {} if best is None else dict(best.params),
             self.stopped,
@@ -590,6 +643,53 @@ class StudyDriver:
     def _best(self) -> float | None:
         best = self._best_trial()
         return None if best is None else best.value
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """The driver was stopped (Ctrl-C, SIGTERM, SIGHUP) after marking its trials."""
+
+    def __init__(self, interrupted: int) -> None:
+        super().__init__(interrupted)
+        self.interrupted = interrupted
+
+
+_STOP_SIGNALS = tuple(
+    getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name)
+)
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _signals_interrupt() -> Iterator[None]:
+    """SIGTERM/SIGHUP raise KeyboardInterrupt while the block runs (main thread only;
+    installed after ``ray.init``, which sets handlers of its own)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _raise_interrupt) for s in _STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+@contextlib.contextmanager
+def _signals_ignored() -> Iterator[None]:
+    """A second Ctrl-C/SIGTERM does not cut the clean-up short."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stops = (signal.SIGINT, *_STOP_SIGNALS)
+    old = {s: signal.signal(s, signal.SIG_IGN) for s in stops}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
 
 
 def _grid_points(grid: dict[str, list[Any]]) -> list[dict[str, Any]]:
@@ -634,6 +734,7 @@ __all__ = [
     "Progress",
     "StudyDriver",
     "StudyError",
+    "SweepInterrupted",
     "SweepOptions",
     "SweepSummary",
     "default_storage",
