@@ -47,17 +47,22 @@ def existing_file(text: str) -> Path:
     return path
 
 
-def output_dir(text: str) -> Path:
-    """A folder to write into: it may exist as a folder, never as a file."""
-    path = Path(text)
-    if path.exists() and not path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} exists and is not a folder")
+def _check_parents(text: str, path: Path) -> Path:
+    """The nearest existing ancestor of ``path`` must be a folder (missing ones are made)."""
     for parent in path.resolve().parents:
         if parent.exists():
             if not parent.is_dir():
                 raise argparse.ArgumentTypeError(f"{text}: {parent} is not a folder")
             break
     return path
+
+
+def output_dir(text: str) -> Path:
+    """A folder to write into: it may exist as a folder, never as a file."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} exists and is not a folder")
+    return _check_parents(text, path)
 
 
 def output_file(text: str) -> Path:
@@ -65,12 +70,7 @@ def output_file(text: str) -> Path:
     path = Path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a folder; give a file name")
-    for parent in path.resolve().parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise argparse.ArgumentTypeError(f"{text}: {parent} is not a folder")
-            break
-    return path
+    return _check_parents(text, path)
 
 
 __all__ = [
