@@ -14,6 +14,9 @@ from cli.args import output_file
 from studies.errors import StudyError
 from studies.stores import default_storage
 
+_SUFFIXES = {".md": "md", ".csv": "csv", ".html": "html", ".htm": "html"}
+"""The table format an ``--out`` suffix stands for when ``--format`` is not given."""
+
 
 def add_parser(sub: Any) -> None:
     e = sub.add_parser(
@@ -29,7 +32,7 @@ def add_parser(sub: Any) -> None:
         "--format",
         choices=["csv", "md", "html"],
         default=None,
-        help="table format (default: from --out's suffix, else md)",
+        help="table format (default: from --out's suffix .md, .csv or .html; md on stdout)",
     )
     e.add_argument("--out", type=output_file, default=None, help="file (default: stdout)")
     e.add_argument(
@@ -65,9 +68,16 @@ def run(args: argparse.Namespace) -> int:
     from studies.trials import trials_frame
 
     fmt = args.format
-    if fmt is None:
-        suffix = args.out.suffix.lower() if args.out is not None else ""
-        fmt = {".csv": "csv", ".html": "html", ".htm": "html"}.get(suffix, "md")
+    if fmt is None and args.out is None:
+        fmt = "md"
+    elif fmt is None:
+        suffix = args.out.suffix.lower()
+        if suffix not in _SUFFIXES:
+            raise ValueError(
+                f"--out {args.out}: suffix {suffix or '(none)'!r} is not one of "
+                f"{', '.join(_SUFFIXES)}; use one, or pass --format csv|md|html"
+            )
+        fmt = _SUFFIXES[suffix]
     storage = args.storage or default_storage(args.root)
     try:
         study, frame = trials_frame(args.study, storage, include_all=args.all)

@@ -26,10 +26,14 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--objectives",
         default=SHORT_DEFAULT,
-        help=f"comma-separated, minimised (default {SHORT_DEFAULT}); "
-        "short names xy_pos, xy_vel, z_vel, fuel",
+        metavar="LIST",
+        help="comma-separated objectives to minimise, each STAT_NAME with STAT one of "
+        "mean, max, min, std and NAME one of xy_pos, xy_vel, z_vel, fuel (e.g. max_fuel; "
+        "a bare NAME means mean_NAME); default: mean and max of xy_pos, xy_vel, z_vel",
     )
-    p.add_argument("--maximize", default="", help="objectives to maximise instead")
+    p.add_argument(
+        "--maximize", default="", metavar="LIST", help="objectives to maximise instead (same names)"
+    )
     p.add_argument("--filter", default=None, help="an MLflow filter on the seed/cell runs")
     p.add_argument("--format", choices=["md", "csv", "tex", "html"], default="md")
     p.add_argument("--out", type=output_file, default=None, help="write the table to FILE")
@@ -37,6 +41,25 @@ def add_parser(sub: Any) -> None:
         "--plot", type=output_file, default=None, help="pairwise scatter PNG of the front"
     )
     p.set_defaults(func=run)
+
+
+def _bare_as_mean(text: str) -> str:
+    """``xy_pos,max_fuel`` -> ``mean_xy_pos,max_fuel``: a bare short name is its mean."""
+    from studies.pareto import ALIASES
+
+    names = [n.strip() for n in text.split(",")]
+    return ",".join(f"mean_{n}" if n in ALIASES else n for n in names)
+
+
+def _short(column: str) -> str:
+    """The name a user types for a metric column: ``max_fuel_kg`` -> ``max_fuel``."""
+    from studies.pareto import ALIASES
+
+    stat, _, rest = column.partition("_")
+    for short, full in ALIASES.items():
+        if rest == full:
+            return f"{stat}_{short}"
+    return column
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,8 +74,8 @@ def run(args: argparse.Namespace) -> int:
         write_table,
     )
 
-    objectives = parse_objectives(args.objectives)
-    maximize = parse_objectives(args.maximize)
+    objectives = parse_objectives(_bare_as_mean(args.objectives))
+    maximize = parse_objectives(_bare_as_mean(args.maximize))
     if not objectives and not maximize:
         raise ValueError("--objectives: give at least one objective, e.g. mean_xy_pos")
     uri = args.tracking_uri or default_tracking_uri(args.root)
@@ -72,7 +95,9 @@ def run(args: argparse.Namespace) -> int:
             c for c in frame.columns if c not in ("run_id", "trial", "seed", "pretrain", "init")
         )
         option = "--objectives" if missing[0] in objectives else "--maximize"
-        raise ValueError(f"{option}: {missing} are not recorded; allowed: {available}")
+        shown = [_short(m) for m in missing]
+        allowed = sorted(dict.fromkeys(_short(c) for c in available))
+        raise ValueError(f"{option}: {shown} are not recorded; allowed: {allowed}")
     front = pareto_front(frame, wanted, maximize)
     table = front_table(front, wanted, maximize)
     text = write_table(table, args.format, args.out)

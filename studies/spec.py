@@ -15,10 +15,17 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from agents.config import PRESET_ENVIRONMENTS, AgentConfigError, DQNConfig, get_preset
-from lander.config import ConfigError, EnvConfig, make_config
+from lander.config import SCENARIOS, ConfigError, EnvConfig, make_config
 
 
 class SpecError(ValueError):
@@ -67,6 +74,13 @@ class EnvSpec(_Model):
     id: str | None = None
     """Optional env id; it must match the agent's action space (checked)."""
     overrides: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("scenario")
+    @classmethod
+    def _known_scenario(cls, value: str | None) -> str | None:
+        if value is not None and value not in SCENARIOS:
+            raise ValueError(f"{value!r} is unknown; allowed: {sorted(SCENARIOS)}")
+        return value
 
 
 class SamplerSpec(_Model):
@@ -120,6 +134,22 @@ class StudySpec(_Model):
     storage: str | None = None
     tracking_uri: str | None = None
 
+    @field_validator("seeds", mode="before")
+    @classmethod
+    def _seeds(cls, value: Any) -> Any:
+        """A count >= 1 or a non-empty list of distinct integers, in one message (the
+        union's per-member errors would read ``seeds.list[int]: ... (and 1 more)``)."""
+        count = isinstance(value, int) and not isinstance(value, bool) and value >= 1
+        listed = (
+            isinstance(value, list)
+            and bool(value)
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+            and len(set(value)) == len(value)
+        )
+        if not (count or listed):
+            raise ValueError(f"expected a count >= 1 or a list of distinct integers, got {value!r}")
+        return value
+
     @model_validator(mode="after")
     def _check(self) -> StudySpec:
         if self.kind == "tpe" and not self.search_space and self.search_space_fn is None:
@@ -130,12 +160,6 @@ class StudySpec(_Model):
             raise ValueError("a 'grid' study needs a [grid]")
         if self.kind == "grid" and any(len(v) == 0 for v in self.grid.values()):
             raise ValueError("every [grid] entry needs at least one value")
-        if isinstance(self.seeds, int) and self.seeds < 1:
-            raise ValueError("seeds must be a count >= 1 or a list")
-        if isinstance(self.seeds, list) and (
-            not self.seeds or len(set(self.seeds)) != len(self.seeds)
-        ):
-            raise ValueError("seeds must be a non-empty list of distinct integers")
         return self
 
     @property
@@ -214,7 +238,8 @@ def format_validation_errors(path: str, exc: ValidationError) -> str:
     parts = []
     for err in exc.errors():
         loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
-        parts.append(f"{path}: {loc}: {err['msg']}")
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        parts.append(f"{path}: {loc}: {msg}")
     return "\n".join(parts)
 
 

@@ -6,7 +6,11 @@ Every command opens its stores through this module, so that the rules hold every
   ``create=False`` and never creates a database or a folder;
 - an unreachable server is a one-line :class:`StudyError` within ``CONNECT_TIMEOUT_S``,
   never a hang;
-- a URL is shown or stored only through :func:`mask_url`, which hides its password.
+- a URL is shown or stored only through :func:`mask_url`, which hides its password;
+- a local store the user names (``--storage``, ``--tracking-uri``, a spec's ``storage`` or
+  ``tracking_uri``) must lie in an existing folder: a mistyped path is a one-line error,
+  never a new folder. Only the defaults under ``--root`` (the :class:`DefaultURL` values of
+  :func:`default_storage` and :func:`default_tracking_uri`) create their folder.
 """
 
 from __future__ import annotations
@@ -26,14 +30,56 @@ CONNECT_TIMEOUT_S = 5.0
 _MASK = "***"
 
 
-def default_storage(root: Path) -> str:
+class DefaultURL(str):
+    """A store URL that a command chose by default (under ``--root``), not one the user
+    typed: opening it may create its folder. It stays a :class:`DefaultURL` through
+    ``args.storage or spec.storage or default_storage(root)`` and pickling."""
+
+
+def default_storage(root: Path) -> DefaultURL:
     """The default Optuna storage: ``ROOT/optuna.db`` as an absolute SQLite URL."""
-    return f"sqlite:///{(root / 'optuna.db').resolve()}"
+    return DefaultURL(f"sqlite:///{(root / 'optuna.db').resolve()}")
 
 
-def default_tracking_uri(root: Path) -> str:
+def default_tracking_uri(root: Path) -> DefaultURL:
     """The default MLflow store: ``ROOT/mlflow.db`` as an absolute SQLite URL."""
-    return f"sqlite:///{(root / 'mlflow.db').resolve()}"
+    return DefaultURL(f"sqlite:///{(root / 'mlflow.db').resolve()}")
+
+
+def _local_parent(url: str) -> Path | None:
+    """The folder a local store (SQLite file, journal file, ``file:`` folder) goes in."""
+    if url.startswith("journal:"):
+        return Path(url[len("journal:") :]).expanduser().parent
+    sqlite = _sqlite_path(url)
+    if sqlite is not None:
+        return sqlite.parent
+    if urlsplit(url).scheme == "file":
+        return Path(urlsplit(url).path).parent
+    return None
+
+
+def _missing_folder(url: str, what: str) -> str | None:
+    """``"WHAT URL: folder F does not exist"`` for a user's local store whose folder is
+    missing; None when it exists, the URL is not local or it is a :class:`DefaultURL`."""
+    parent = _local_parent(url)
+    if parent is None or isinstance(url, DefaultURL) or parent.is_dir():
+        return None
+    return f"{what} {mask_url(url)}: folder {parent} does not exist"
+
+
+def _make_parent(url: str, what: str, make_parents: bool) -> None:
+    """Create the folder of a default (or ``make_parents``) local store; refuse a user's."""
+    parent = _local_parent(url)
+    if parent is None or parent.is_dir():
+        return
+    if not make_parents:
+        problem = _missing_folder(url, what)
+        if problem is not None:
+            raise StudyError(problem)
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StudyError(f"{what} {mask_url(url)}: {_first_line(exc)}") from None
 
 
 def mask_url(url: str) -> str:
@@ -131,13 +177,16 @@ def _probe_health(uri: str) -> None:
 _RDB_PORTS = {"postgresql": 5432, "mysql": 3306}
 
 
-def open_storage(url: str, *, create: bool = True) -> Any:
+def open_storage(url: str, *, create: bool = True, make_parents: bool = False) -> Any:
     """An Optuna storage from a URL: any RDB URL, or ``journal:PATH`` for a journal file.
 
     Args:
         url: ``sqlite:////abs/path.db``, ``postgresql://...``, ``journal:PATH``, ...
         create: whether a missing SQLite or journal file may be created. Commands
             that only read pass ``False`` and get a one-line error instead.
+        make_parents: whether a missing folder of the file may be created; without it
+            only a :class:`DefaultURL` creates its folder (a user's URL must point into
+            an existing folder).
 
     Raises:
         StudyError: the storage cannot be opened (the message masks any password).
@@ -150,8 +199,8 @@ def open_storage(url: str, *, create: bool = True) -> Any:
         path = Path(url[len("journal:") :]).expanduser()
         if not create and not path.is_file():
             raise StudyError(f"storage {shown}: no such journal file")
+        _make_parent(url, "storage", make_parents)
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
             return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
         except Exception as exc:
             raise StudyError(f"storage {shown} cannot be opened: {_first_line(exc)}") from None
@@ -160,10 +209,7 @@ def open_storage(url: str, *, create: bool = True) -> Any:
         if not create and not sqlite.is_file():
             raise StudyError(f"storage {shown}: no such database file")
         if create:
-            try:
-                sqlite.parent.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise StudyError(f"storage {shown}: {_first_line(exc)}") from None
+            _make_parent(url, "storage", make_parents)
         kwargs: dict[str, Any] = {"connect_args": {"timeout": 60}}
     else:
         scheme = urlsplit(url).scheme.split("+")[0]
@@ -178,13 +224,15 @@ def open_storage(url: str, *, create: bool = True) -> Any:
         raise StudyError(f"storage {shown} cannot be opened: {_first_line(exc)}") from None
 
 
-def open_tracking(uri: str, *, create: bool = True) -> Any:
+def open_tracking(uri: str, *, create: bool = True, make_parents: bool = False) -> Any:
     """An ``MlflowClient`` on ``uri``, checked with one cheap query.
 
     Args:
         uri: ``sqlite:////abs/path.db``, ``http(s)://host:port``, ``file:///...``, ...
         create: whether a missing SQLite store may be created (read-only commands pass
             ``False``).
+        make_parents: whether a missing folder of the store may be created; without it
+            only a :class:`DefaultURL` creates its folder.
 
     Raises:
         StudyError: the store cannot be used; a server that does not answer fails within
@@ -206,8 +254,8 @@ def open_tracking(uri: str, *, create: bool = True) -> Any:
     if scheme in ("http", "https"):
         _probe_url(uri, "tracking server", 443 if scheme == "https" else 80)
         _probe_health(uri)
-    if sqlite is not None and create:
-        sqlite.parent.mkdir(parents=True, exist_ok=True)
+    if create and (sqlite is not None or scheme == "file"):
+        _make_parent(uri, "tracking URI", make_parents)
     from mlflow.tracking import MlflowClient
 
     try:
@@ -235,11 +283,15 @@ _STORAGE_SCHEMES: dict[str, int | None] = {"sqlite": None, **_RDB_PORTS}
 
 
 def check_storage_url(url: str, what: str) -> None:
-    """Reject an unknown scheme and a server that does not answer; creates nothing."""
+    """Reject an unknown scheme, a local file in a missing folder (unless ``url`` is a
+    :class:`DefaultURL`) and a server that does not answer; creates nothing."""
     shown = mask_url(url)
     if url.startswith("journal:"):
         if not url[len("journal:") :].strip():
             raise ValueError(f"{what} {shown!r}: journal: needs a file, e.g. journal:runs/j.log")
+        problem = _missing_folder(url, what)
+        if problem is not None:
+            raise ValueError(problem)
         return
     scheme = urlsplit(url).scheme.split("+")[0]
     if scheme not in _STORAGE_SCHEMES:
@@ -247,6 +299,9 @@ def check_storage_url(url: str, what: str) -> None:
             f"{what} {shown!r}: unknown scheme {scheme!r}; use sqlite:////ABS/PATH.db, "
             "postgresql://USER@HOST:PORT/DB, mysql://USER@HOST:PORT/DB or journal:PATH"
         )
+    problem = _missing_folder(url, what)
+    if problem is not None:
+        raise ValueError(problem)
     default_port = _STORAGE_SCHEMES[scheme]
     host = urlsplit(url).hostname
     if default_port is not None and host:
@@ -254,7 +309,11 @@ def check_storage_url(url: str, what: str) -> None:
 
 
 def check_tracking_uri(uri: str, what: str) -> None:
-    """Reject an unknown scheme and a server that does not answer; creates nothing."""
+    """Reject an unknown scheme, a local store in a missing folder (unless ``uri`` is a
+    :class:`DefaultURL`) and a server that does not answer; creates nothing."""
+    problem = _missing_folder(uri, what)
+    if problem is not None:
+        raise ValueError(problem)
     parts = urlsplit(uri)
     missing_sqlite = uri.startswith("sqlite:///") and not Path(uri[len("sqlite:///") :]).exists()
     missing_folder = parts.scheme == "file" and not Path(parts.path).exists()
@@ -282,6 +341,7 @@ def check_ray_address(address: str | None) -> None:
 
 __all__ = [
     "CONNECT_TIMEOUT_S",
+    "DefaultURL",
     "check_ray_address",
     "check_storage_url",
     "check_tracking_uri",
