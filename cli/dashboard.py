@@ -7,16 +7,13 @@ The storage is opened read-only (``create=False``); the server runs as a child p
 from __future__ import annotations
 
 import argparse
-import errno
 import os
-import socket
 import sys
 from typing import Any
 
 from cli import options
 from cli.args import port
-from cli.serve import run_server
-from studies.errors import StudyError
+from cli.serve import check_port_free, run_server
 from studies.stores import default_storage, mask_url, open_storage
 
 _STORAGE_ENV = "LANDER_DASHBOARD_STORAGE"
@@ -39,18 +36,6 @@ def study_names(storage: Any) -> list[str]:
     import optuna
 
     return sorted(s.study_name for s in optuna.get_all_study_summaries(storage))
-
-
-def check_port_free(number: int) -> None:
-    """Fail in one line when 127.0.0.1:PORT is taken (before starting any server)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        try:
-            sock.bind(("127.0.0.1", number))
-        except OSError as exc:
-            why = "in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
-            raise StudyError(
-                f"--port {number}: 127.0.0.1:{number} is {why}; pick another"
-            ) from None
 
 
 def run(args: argparse.Namespace) -> int:

@@ -9,14 +9,18 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import errno
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Sequence
 from types import FrameType
+
+from studies.errors import StudyError
 
 _PR_SET_PDEATHSIG = 1
 STOP_GRACE_S = 10.0
@@ -27,6 +31,18 @@ def _die_with_parent() -> None:  # runs in the child, between fork and exec
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def check_port_free(number: int) -> None:
+    """Fail in one line when 127.0.0.1:PORT is taken (before starting any server)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind(("127.0.0.1", number))
+        except OSError as exc:
+            why = "in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
+            raise StudyError(
+                f"--port {number}: 127.0.0.1:{number} is {why}; pick another"
+            ) from None
 
 
 def stop_group(proc: subprocess.Popen[bytes]) -> None:
@@ -112,4 +128,4 @@ def run_server(
     return 0 if stopped else code
 
 
-__all__ = ["STOP_GRACE_S", "run_server", "stop_group"]
+__all__ = ["STOP_GRACE_S", "check_port_free", "run_server", "stop_group"]

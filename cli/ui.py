@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import socket
 import sys
 from typing import Any
 
 from cli import options
 from cli.args import port, positive_int
-from cli.serve import run_server
+from cli.serve import check_port_free, run_server
 from studies.stores import default_tracking_uri, mask_url
 
 UI_LANDING = "#/experiments?workflowType=machine_learning"
@@ -34,21 +33,10 @@ def add_parser(sub: Any) -> None:
     u.set_defaults(func=run)
 
 
-def _port_free(number: int) -> None:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind(("127.0.0.1", number))
-        except OSError as exc:
-            raise ValueError(
-                f"--port {number}: 127.0.0.1:{number} is not free ({exc.strerror}); "
-                "pick another port"
-            ) from None
-
-
 def run(args: argparse.Namespace) -> int:
     uri = args.tracking_uri or default_tracking_uri(args.root)
     options.open_existing_tracking(uri, "--tracking-uri" if args.tracking_uri else "--root")
-    _port_free(args.port)
+    check_port_free(args.port)
     url = f"http://127.0.0.1:{args.port}/{UI_LANDING}"
     print(
         f"MLflow UI on {url} (store {mask_url(uri)}); starting, a 'ready' line follows; "

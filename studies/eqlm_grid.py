@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import tempfile
 import time
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
@@ -25,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from lander.stats import reward_hacking
 from studies.errors import StudyError
-from studies.spec import SpecError, format_validation_errors
+from studies.spec import SpecError, format_validation_errors, read_toml
 from studies.stores import open_tracking
 
 SUMMARY_KEYS = ("xy_position_m", "xy_velocity_mps", "z_velocity_mps", "fuel_kg")
@@ -102,14 +101,7 @@ def parse_grid_spec(data: dict[str, Any], source: str = "<spec>") -> GridSpec:
 
 def load_grid_spec(path: str | Path) -> GridSpec:
     """Read and validate an eqlm-grid spec; errors name the file and the field."""
-    path = Path(path)
-    if not path.is_file():
-        raise SpecError(f"{path}: no such spec file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{path}: not valid TOML ({exc})") from None
-    return parse_grid_spec(data, str(path))
+    return parse_grid_spec(read_toml(path), str(path))
 
 
 # ------------------------------------------------------------------------ tasks

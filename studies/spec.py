@@ -313,16 +313,20 @@ def _example(p: ParamSpec) -> Any:
     return int(p.low) if p.type == "int" else float(p.low)
 
 
-def load_spec(path: str | Path) -> StudySpec:
-    """Read and validate a TOML study spec; errors name the file and the field."""
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The table of a spec file; a missing or unreadable file is one :class:`SpecError` line."""
     path = Path(path)
     if not path.is_file():
         raise SpecError(f"{path}: no such spec file")
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
+        return tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SpecError(f"{path}: not valid TOML ({exc})") from None
-    return parse_spec(data, str(path))
+
+
+def load_spec(path: str | Path) -> StudySpec:
+    """Read and validate a TOML study spec; errors name the file and the field."""
+    return parse_spec(read_toml(path), str(path))
 
 
 __all__ = [
@@ -332,4 +336,5 @@ __all__ = [
     "format_validation_errors",
     "load_spec",
     "parse_spec",
+    "read_toml",
 ]

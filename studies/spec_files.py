@@ -6,12 +6,11 @@ other kind is a :class:`~studies.spec.StudySpec`.
 
 from __future__ import annotations
 
-import tomllib
 from importlib import resources
 from pathlib import Path
 
 from studies.eqlm_grid import GridSpec, parse_grid_spec
-from studies.spec import SpecError, StudySpec, parse_spec
+from studies.spec import StudySpec, parse_spec, read_toml
 
 
 def bundled_spec(name: str) -> Path:
@@ -25,12 +24,7 @@ def read_spec(path: Path) -> StudySpec | GridSpec:
     Raises:
         SpecError: one line naming the file (and the field).
     """
-    if not path.is_file():
-        raise SpecError(f"{path}: no such spec file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path)
     if data.get("kind") == "eqlm-grid":
         return parse_grid_spec(data, str(path))
     return parse_spec(data, str(path))

@@ -604,7 +604,7 @@ def parse_lander(args: list[str], what: str) -> None:
 
 def _check_make_target(words: list[str], text: str) -> None:
     if shutil.which("make") is None:
-        pytest.skip(f"make is not installed (apt-get install make); `{text}` not checked")
+        pytest.skip(f"make is not installed; `{text}` not checked")
     result = subprocess.run(
         ["make", "-n", "-C", str(REPO), *words[1:]],
         capture_output=True,
