@@ -1,0 +1,137 @@
+"""The names every layer shares: metric keys, artifact file names, run tags, derived seeds.
+
+A name used by more than one module is defined here once and imported, so that a writer
+and its readers cannot drift apart. This module sits at the bottom of the package graph
+(it imports nothing of ours), so that lander/, agents/, studies/ and dashboards/ can all
+use it.
+
+Stored data keep the names they were written with. Anything whose convention changed
+carries a *scheme* version: MLflow experiments record :data:`SCHEME_TAG`, and readers
+pass the stored scheme to the functions below (``scheme=1`` is the convention of studies
+and grids written before the tag existed).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# --------------------------------------------------------------------- metric keys
+
+#: Terminal-state metrics of an episode (columns of every per-episode test frame, and
+#: the rows of thesis Table 4.4), in table order.
+TERMINAL_METRICS: tuple[str, ...] = ("xy_position_m", "xy_velocity_mps", "z_velocity_mps", "fuel_kg")
+#: Row label and unit of each terminal metric in a printed table.
+TERMINAL_LABELS: dict[str, tuple[str, str]] = {
+    "xy_position_m": ("xy-position", "m"),
+    "xy_velocity_mps": ("xy-velocity", "m/s"),
+    "z_velocity_mps": ("z-velocity", "m/s"),
+    "fuel_kg": ("fuel", "kg"),
+}
+#: Boolean per-episode outcome columns.
+SUCCESS = "success"
+GLIDESLOPE_OK = "glideslope_ok"
+#: Per-episode columns of a learning curve (one row per seed and episode).
+CURVE_COLUMNS: tuple[str, ...] = ("seed", "episode", "return", "steps", "epsilon")
+
+# ------------------------------------------------------------------ artifact names
+
+#: The checkpoint of a DQN run folder, and the one before it (kept as a fallback).
+CHECKPOINT_FILE = "checkpoint.pt"
+PREVIOUS_CHECKPOINT_FILE = "checkpoint.prev.pt"
+#: A pretraining run's networks and replay sample (chapter-6 grid).
+PRETRAINED_FILE = "pretrained.pt"
+#: A trial's parent-run summary.
+TRIAL_SUMMARY_FILE = "trial_summary.md"
+#: Per-episode learning curve and test episodes of a run.
+CURVE_FILE = "episodes.parquet"
+TEST_FILE = "test_episodes.parquet"
+
+
+def network_file(seed: int, scheme: int | None = None) -> str:
+    """File name of the trained network of ``seed`` (any agent kind).
+
+    Scheme 1 (stored data) named a seed run's MLflow artifact ``qnetwork.pt``; every new
+    run, folder or artifact uses ``network_seed<k>.pt``.
+    """
+    if scheme == 1:
+        return "qnetwork.pt"
+    return f"network_seed{seed}.pt"
+
+
+#: File names an older version wrote for the same thing, for readers of stored folders.
+LEGACY_NETWORK_FILES: tuple[str, ...] = ("qnetwork.pt", "policy_seed{seed}.pt")
+
+# ----------------------------------------------------------------------- run tags
+
+TAG_PREFIX = "lander."
+TAG_KIND = "lander.kind"
+"""What a run or experiment is: ``trial``, ``seed``, ``pretrain``, ``init``, ``cell``, or
+an experiment's study kind."""
+TAG_STUDY = "lander.study"
+TAG_TRIAL = "lander.trial"
+TAG_SEED = "lander.seed"
+TAG_STATE = "lander.state"
+TAG_INTERRUPTED = "lander.interrupted"
+TAG_FAIL_REASON = "lander.fail_reason"
+TAG_DIVERGED = "lander.diverged"
+TAG_NODE = "lander.node"
+TAG_OPTUNA_STORAGE = "lander.optuna_storage"
+TAG_PRETRAIN = "lander.pretrain"
+TAG_PRETRAIN_RUN = "lander.pretrain_run"
+TAG_INIT = "lander.init"
+TAG_PRUNED = "lander.pruned"
+TAG_PARENT = "mlflow.parentRunId"
+"""MLflow's own tag that nests a run under its parent in the UI."""
+SCHEME_TAG = "lander.scheme"
+"""Experiment tag: the :data:`SCHEME` its runs were written with (absent: scheme 1)."""
+
+#: Run kinds (values of :data:`TAG_KIND` on runs).
+RUN_TRIAL = "trial"
+RUN_SEED = "seed"
+RUN_PRETRAIN = "pretrain"
+RUN_INIT = "init"
+RUN_CELL = "cell"
+
+# ------------------------------------------------------------------ derived seeds
+
+#: The convention of everything new: seeds derived through ``SeedSequence``.
+SCHEME = 2
+
+
+def stored_scheme(tags: dict[str, str] | None) -> int:
+    """The scheme of an experiment from its tags (no tag: written before it existed)."""
+    value = (tags or {}).get(SCHEME_TAG)
+    return int(value) if value is not None else 1
+
+
+#: Purposes of derived seeds: the first word of every ``SeedSequence`` entropy, so that
+#: two purposes never share a stream. Append new purposes; never renumber.
+PURPOSE = {
+    "replay-sample": 1,  # the random replay memory of a pretraining run (chapter-6 grid)
+    "eqlm-init": 2,  # an EQLM agent's initialisation draw
+    "eqlm-update": 3,  # an EQLM agent's online-update stream
+    "sb3-env": 4,  # the vector envs of one SB3 seed
+    "changed-env": 5,  # the changed-environment study's test episodes
+    "bootstrap": 6,  # a trial's bootstrap resamples
+    "member-fork": 7,  # a population member's streams after it clones another
+}
+
+
+def derive_seed(purpose: str, *path: int) -> int:
+    """A 32-bit seed for ``purpose`` at ``path`` (e.g. ``("eqlm-init", pretrain, init)``).
+
+    Distinct purposes and paths give independent streams (``SeedSequence`` hashing), and the
+    value depends on nothing but its arguments, so a seed's numbers never depend on which
+    other seeds share its batch.
+    """
+    if purpose not in PURPOSE:
+        raise ValueError(f"unknown seed purpose {purpose!r}; known: {sorted(PURPOSE)}")
+    if any(int(p) < 0 for p in path):
+        raise ValueError(f"seed path {path!r}: entries must be >= 0")
+    entropy = [PURPOSE[purpose], *(int(p) for p in path)]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
+
+
+def derive_rng(purpose: str, *path: int) -> np.random.Generator:
+    """A generator seeded by :func:`derive_seed`."""
+    return np.random.default_rng(derive_seed(purpose, *path))
