@@ -64,6 +64,7 @@ def _short(column: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from studies.pareto import (
+        CONFIG_COLUMNS,
         TABLE_TITLE,
         counted_runs,
         front_table,
@@ -91,9 +92,7 @@ def run(args: argparse.Namespace) -> int:
     wanted = objectives + [m for m in maximize if m not in objectives]
     missing = [o for o in wanted if o not in frame.columns]
     if missing:
-        available = sorted(
-            c for c in frame.columns if c not in ("run_id", "trial", "seed", "pretrain", "init")
-        )
+        available = sorted(c for c in frame.columns if c != "run_id" and c not in CONFIG_COLUMNS)
         option = "--objectives" if missing[0] in objectives else "--maximize"
         shown = [_short(m) for m in missing]
         allowed = sorted(dict.fromkeys(_short(c) for c in available))

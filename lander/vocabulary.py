@@ -19,7 +19,12 @@ import numpy as np
 
 #: Terminal-state metrics of an episode (columns of every per-episode test frame, and
 #: the rows of thesis Table 4.4), in table order.
-TERMINAL_METRICS: tuple[str, ...] = ("xy_position_m", "xy_velocity_mps", "z_velocity_mps", "fuel_kg")
+TERMINAL_METRICS: tuple[str, ...] = (
+    "xy_position_m",
+    "xy_velocity_mps",
+    "z_velocity_mps",
+    "fuel_kg",
+)
 #: Row label and unit of each terminal metric in a printed table.
 TERMINAL_LABELS: dict[str, tuple[str, str]] = {
     "xy_position_m": ("xy-position", "m"),
@@ -114,6 +119,11 @@ PURPOSE = {
     "changed-env": 5,  # the changed-environment study's test episodes
     "bootstrap": 6,  # a trial's bootstrap resamples
     "member-fork": 7,  # a population member's streams after it clones another
+    "eqlm-env": 8,  # a grid cell's online-training episodes (pretrain, init, seed)
+    "eqlm-test-env": 9,  # a grid cell's test episodes (pretrain, init, seed)
+    "changed-env-update": 10,  # a changed-environment agent's online-update stream
+    "changed-env-train": 11,  # its online-training episodes (pretrain, init, seed, exponent)
+    "online-landing": 12,  # the optimiser's landing of an online EQLM episode (env seed, episode)
 }
 
 
@@ -135,3 +145,37 @@ def derive_seed(purpose: str, *path: int) -> int:
 def derive_rng(purpose: str, *path: int) -> np.random.Generator:
     """A generator seeded by :func:`derive_seed`."""
     return np.random.default_rng(derive_seed(purpose, *path))
+
+
+# ------------------------------------------- run metrics and artifacts the report reads
+
+#: Each terminal metric by name, for a reader that picks one (a figure's axis).
+XY_POSITION, XY_VELOCITY, Z_VELOCITY, FUEL = TERMINAL_METRICS
+#: A seed run's artifact: one greedy test episode's trajectory.
+TRAJECTORY_FILE = "example_trajectory.parquet"
+#: Prefix of a run's test statistics: ``test_mean_xy_position_m``, ``test_success_rate``.
+TEST_PREFIX = "test_"
+#: A trial run's loss (MLflow metric key).
+LOSS = "loss"
+#: A run's per-episode return (MLflow metric history, one step per episode).
+EPISODE_RETURN = "episode_return"
+#: Test rates recorded beside the terminal statistics (as ``test_<rate>``).
+SUCCESS_RATE = "success_rate"
+GLIDESLOPE_RATE = "glideslope_rate"
+#: Reward-hacking counts (``lander.stats.reward_hacking``) and the number of test episodes
+#: they count over, which a run may record as ``test_<count>`` metrics.
+HACKING_COUNTS: tuple[str, ...] = ("landed", "truncated", "hard_landings")
+EPISODE_COUNT = "episodes"
+
+
+# --------------------------------------------- names the study engine's runs carry
+
+#: A seed run's test table (markdown) and learning-curve figure (MLflow artifacts).
+TEST_TABLE_FILE = "test_table.md"
+LEARNING_CURVE_FILE = "learning_curve.png"
+#: Prefix of a run's per-episode metric histories (``episode_return``, ``episode_steps``).
+EPISODE_PREFIX = "episode_"
+#: A diverged seed run's metric: the episode at which its values stopped being finite.
+DIVERGED_AT = "diverged_at_episode"
+#: A trial run's metric per seed: ``seed_loss_<seed>``.
+SEED_LOSS_PREFIX = "seed_loss_"

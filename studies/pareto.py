@@ -25,33 +25,47 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lander.vocabulary import (
+    FUEL,
+    RUN_CELL,
+    RUN_SEED,
+    RUN_TRIAL,
+    TAG_DIVERGED,
+    TAG_INIT,
+    TAG_INTERRUPTED,
+    TAG_KIND,
+    TAG_PARENT,
+    TAG_PRETRAIN,
+    TAG_SEED,
+    TAG_STATE,
+    TAG_TRIAL,
+    TERMINAL_LABELS,
+    TEST_PREFIX,
+    XY_POSITION,
+    XY_VELOCITY,
+    Z_VELOCITY,
+)
+
 #: Metric name -> (table label, unit) for the terminal statistics recorded per seed run.
-METRIC_LABELS = {
-    "xy_position_m": ("xy-position", "m"),
-    "xy_velocity_mps": ("xy-velocity", "m/s"),
-    "z_velocity_mps": ("z-velocity", "m/s"),
-    "fuel_kg": ("fuel", "kg"),
-}
+METRIC_LABELS = TERMINAL_LABELS
 #: Short names accepted by ``--objectives`` (``mean_xy_pos`` = ``mean_xy_position_m``).
-ALIASES = {
-    "xy_pos": "xy_position_m",
-    "xy_vel": "xy_velocity_mps",
-    "z_vel": "z_velocity_mps",
-    "fuel": "fuel_kg",
-}
-#: The objectives of the front unless told otherwise (all minimised).
-DEFAULT_OBJECTIVES = (
-    "mean_xy_position_m",
-    "max_xy_position_m",
-    "mean_xy_velocity_mps",
-    "max_xy_velocity_mps",
-    "mean_z_velocity_mps",
-    "max_z_velocity_mps",
+ALIASES = {"xy_pos": XY_POSITION, "xy_vel": XY_VELOCITY, "z_vel": Z_VELOCITY, "fuel": FUEL}
+#: The objectives of the front unless told otherwise (all minimised): mean and max of the
+#: terminal xy-position, xy-velocity and z-velocity (thesis Table 6.2).
+DEFAULT_OBJECTIVES = tuple(
+    f"{stat}_{key}" for key in (XY_POSITION, XY_VELOCITY, Z_VELOCITY) for stat in ("mean", "max")
 )
 TABLE_TITLE = "Pareto front (Table 6.2 form)"
 RUN_ID = "Run ID"
+#: Configuration column of :func:`runs_frame` -> (its run tag, its label in the table).
+CONFIG_COLUMNS = {
+    "trial": (TAG_TRIAL, "Trial"),
+    "pretrain": (TAG_PRETRAIN, "Pre. Run"),
+    "init": (TAG_INIT, "Init. Run"),
+    "seed": (TAG_SEED, "Seed"),
+}
 _STATS = ("mean", "max", "min", "std")
-_CONFIG = (("trial", "Trial"), ("pretrain", "Pre. Run"), ("init", "Init. Run"), ("seed", "Seed"))
+_TRIAL_RUNS = f"tags.`{TAG_KIND}` = '{RUN_TRIAL}'"
 
 
 def objective_name(name: str) -> str:
@@ -82,7 +96,7 @@ def column_label(column: str) -> str:
 
 
 def _interrupted(tags: dict[str, str]) -> bool:
-    return tags.get("lander.interrupted", "").lower() not in ("", "false", "0")
+    return tags.get(TAG_INTERRUPTED, "").lower() not in ("", "false", "0")
 
 
 def _search(client: Any, experiment_id: str, query: str) -> list[Any]:
@@ -116,24 +130,22 @@ def counted_runs(client: Any, experiment_id: str, filter_string: str | None = No
         ValueError: for a filter MLflow cannot parse (one line naming ``--filter``).
     """
     extra = f" and {filter_string}" if filter_string else ""
-    trials = {
-        r.info.run_id: r for r in _search(client, experiment_id, "tags.`lander.kind` = 'trial'")
-    }
+    trials = {r.info.run_id: r for r in _search(client, experiment_id, _TRIAL_RUNS)}
     out = []
-    for kind in ("seed", "cell"):
-        for run in _search(client, experiment_id, f"tags.`lander.kind` = '{kind}'{extra}"):
+    for kind in (RUN_SEED, RUN_CELL):
+        for run in _search(client, experiment_id, f"tags.`{TAG_KIND}` = '{kind}'{extra}"):
             tags = run.data.tags
             if run.info.status != "FINISHED" or _interrupted(tags):
                 continue
-            if tags.get("lander.diverged", "").lower() == "true":
+            if tags.get(TAG_DIVERGED, "").lower() == "true":
                 continue
-            if kind == "seed":
-                parent = trials.get(tags.get("mlflow.parentRunId", ""))
+            if kind == RUN_SEED:
+                parent = trials.get(tags.get(TAG_PARENT, ""))
                 if parent is None or parent.info.status != "FINISHED":
                     continue
                 if _interrupted(parent.data.tags):
                     continue
-                if parent.data.tags.get("lander.state", "COMPLETE") != "COMPLETE":
+                if parent.data.tags.get(TAG_STATE, "COMPLETE") != "COMPLETE":
                     continue
             out.append(run)
     return out
@@ -143,10 +155,10 @@ def counted_trials(client: Any, experiment_id: str) -> list[Any]:
     """The trial runs of COMPLETE trials (FINISHED, not interrupted)."""
     return [
         r
-        for r in _search(client, experiment_id, "tags.`lander.kind` = 'trial'")
+        for r in _search(client, experiment_id, _TRIAL_RUNS)
         if r.info.status == "FINISHED"
         and not _interrupted(r.data.tags)
-        and r.data.tags.get("lander.state", "COMPLETE") == "COMPLETE"
+        and r.data.tags.get(TAG_STATE, "COMPLETE") == "COMPLETE"
     ]
 
 
@@ -157,13 +169,13 @@ def runs_frame(runs: Sequence[Any]) -> pd.DataFrame:
     for run in runs:
         tags = run.data.tags
         row: dict[str, Any] = {"run_id": run.info.run_id}
-        for tag in ("trial", "pretrain", "init", "seed"):
-            value = tags.get(f"lander.{tag}")
+        for column, (tag, _) in CONFIG_COLUMNS.items():
+            value = tags.get(tag)
             if value is not None:
-                row[tag] = int(value) if value.lstrip("-").isdigit() else value
+                row[column] = int(value) if value.lstrip("-").isdigit() else value
         for key, value in run.data.metrics.items():
-            if key.startswith("test_"):
-                row[key[len("test_") :]] = value
+            if key.startswith(TEST_PREFIX):
+                row[key.removeprefix(TEST_PREFIX)] = value
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -225,7 +237,7 @@ def front_table(
     cols: dict[str, Any] = {}
     if "run_id" in ordered.columns:
         cols[RUN_ID] = ordered["run_id"]
-    for key, label in _CONFIG:
+    for key, (_, label) in CONFIG_COLUMNS.items():
         if key in ordered.columns and ordered[key].notna().any():
             cols[label] = ordered[key]
     metric_cols = [f"{s}_{m}" for m in METRIC_LABELS for s in ("mean", "max")]
@@ -289,6 +301,7 @@ def plot_front(
 
 __all__ = [
     "ALIASES",
+    "CONFIG_COLUMNS",
     "DEFAULT_OBJECTIVES",
     "METRIC_LABELS",
     "RUN_ID",

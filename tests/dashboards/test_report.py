@@ -146,6 +146,21 @@ def test_report_sections_and_figures(tiny_study, tiny_report, tmp_path):
         assert f'id="{section}"' in page, section
     images = re.findall(r'<img src="([^"]+)"', page)
     assert len(images) >= 7 and all((out / name).stat().st_size > 2000 for name in images)
+    # The report folder holds the page and exactly the figures it shows, each a real PNG.
+    figures = {
+        "learning_curves.png",
+        "parallel_coordinates.png",
+        "importances.png",
+        "terminal_states.png",
+        "box_plots.png",
+        "trajectory.png",
+        "pareto.png",
+    }
+    assert {p.name for p in out.iterdir()} == {"index.html", *figures}
+    assert sorted(images) == sorted(figures)
+    for name in figures:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert f'<section id="{name[:-4]}">' in page, name
     assert "http://" not in page.replace("http://127.0.0.1:5000", "")  # no external resources
     links = re.findall(r'href="([^"]+)"', page)
     assert links and all(link.endswith("?workflowType=machine_learning") for link in links)

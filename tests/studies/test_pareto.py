@@ -6,7 +6,7 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from cli.main import main
-from studies.pareto import front_table, pareto_front, write_table
+from studies.pareto import front_table, pareto_front, runs_frame, write_table
 
 
 def brute_force(values: np.ndarray) -> set[int]:
@@ -148,6 +148,31 @@ def make_store(tmp_path, name="grid", trial_tags=None):
     rid = _seed_run(client, exp, parent, 7, 0, best, **{"lander.interrupted": "true"})
     excluded[rid] = "interrupted seed run"
     return uri, counted, excluded
+
+
+def test_runs_frame_has_the_configuration_tags_and_the_test_metrics(tmp_path):
+    client = MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
+    exp = client.create_experiment("f", artifact_location=(tmp_path / "a").as_uri())
+    tags = {"lander.kind": "cell", "lander.pretrain": "2", "lander.init": "0", "lander.seed": "1"}
+    rid = client.create_run(exp, tags={**tags, "lander.node": "n1"}).info.run_id
+    client.log_metric(rid, "test_mean_fuel_kg", 3.5)
+    client.log_metric(rid, "test_success_rate", 0.25)
+    client.log_metric(rid, "loss", 9.0)  # not a test statistic: left out
+    other = client.create_run(exp, tags={"lander.kind": "seed", "lander.trial": "t7"})
+    frame = runs_frame([client.get_run(rid), client.get_run(other.info.run_id)])
+    assert set(frame.columns) == {
+        "run_id",
+        "pretrain",
+        "init",
+        "seed",
+        "trial",
+        "mean_fuel_kg",
+        "success_rate",
+    }
+    first = frame.iloc[0]
+    assert (first["run_id"], first["pretrain"], first["init"], first["seed"]) == (rid, 2, 0, 1)
+    assert (first["mean_fuel_kg"], first["success_rate"]) == (3.5, 0.25)
+    assert frame.iloc[1]["trial"] == "t7"  # a tag that is no number stays text
 
 
 def test_lander_pareto_counts_only_complete_trials(tmp_path, capsys):
