@@ -18,6 +18,7 @@ from cli import (
     export,
     pareto,
     report,
+    reproduce,
     rollout,
     sweep,
     train,
@@ -25,7 +26,19 @@ from cli import (
 )
 from studies.errors import StudyError
 
-COMMANDS = (rollout, train, demos, report, dashboard, sweep, export, changed_env, ui, pareto)
+COMMANDS = (
+    rollout,
+    train,
+    demos,
+    report,
+    dashboard,
+    sweep,
+    export,
+    changed_env,
+    ui,
+    pareto,
+    reproduce,
+)
 """The subcommand modules, in the order ``lander --help`` lists them; each has
 ``add_parser(sub)`` (``sweep`` adds ``sweep`` and ``quickstart``)."""
 
@@ -78,6 +91,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"lander {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away (`lander ... | head`): not an error of ours. Point stdout at
+        # devnull so that the interpreter's final flush does not raise again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except Exception as exc:
         if os.environ.get("LANDER_TRACEBACK"):
             raise

@@ -215,3 +215,19 @@ def test_pareto_help_names_every_accepted_form_unbroken(
     for name in ("xy_pos,", "xy_vel,", "z_vel,", "STAT_NAME", "mean_NAME);", "max_fuel;"):
         assert name in words, (name, outcome.out)
     assert not [w for w in words if w.endswith("_") or w.startswith("_")], outcome.out
+
+
+def test_a_reader_that_goes_away_is_not_an_internal_error(tmp_path: Path) -> None:
+    """`lander reproduce | head -1`: the closed pipe ends the command quietly."""
+    import subprocess
+    import sys
+
+    code = "import sys; from cli.main import main; sys.exit(main(['reproduce']))"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader is gone before the first line is written
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert "internal error" not in err and "Traceback" not in err, err

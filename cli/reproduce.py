@@ -1,0 +1,149 @@
+"""``lander reproduce``: regenerate a result of the thesis beside the thesis's numbers.
+
+With no ID it lists what it regenerates and what each result needs at each scale. With
+an ID it runs that result at ``--scale`` (default ``reduced``: the largest budget that
+fits in about two hours on a 2-core machine, so that no command starts a multi-day run
+unasked; for the fast IDs it equals ``full``), writes ``DIR/table_<ID>.md`` and prints it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import textwrap
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from cli.args import output_dir
+from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale
+from studies.reproduce.run import RUNNERS, check_wired, output_name, reproduce
+from studies.reproduce.thesis import thesis_data
+
+DEFAULT_OUT = Path("runs/reproduce")
+WIDTH = 100
+"""Columns of the listing."""
+INDENT = 15
+"""Where the listing's wrapped text continues."""
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "reproduce",
+        help="regenerate a thesis table beside the thesis's numbers (no ID: list them)",
+    )
+    p.add_argument(
+        "id",
+        nargs="?",
+        choices=list(CATALOGUE),
+        metavar="ID",
+        help=f"what to regenerate, one of {', '.join(CATALOGUE)} (omit it to list them)",
+    )
+    p.add_argument(
+        "--scale",
+        choices=SCALES,
+        default="reduced",
+        help="full: the thesis's budget; reduced: at most about 2 hours on 2 cores "
+        "(default); smoke: seconds",
+    )
+    p.add_argument(
+        "--out",
+        type=output_dir,
+        default=DEFAULT_OUT,
+        metavar="DIR",
+        help=f"folder for table_<ID>.md (default: {DEFAULT_OUT})",
+    )
+    p.set_defaults(func=run)
+
+
+def _duration(minutes: float) -> str:
+    if minutes < 1:
+        return "< 1 min"
+    return f"~{minutes:.0f} min" if minutes < 120 else f"~{minutes / 60:.0f} h"
+
+
+def _protocol(entry: Entry) -> str:
+    """The thesis's test episodes for the result, in words."""
+    data = thesis_data()
+    if any(f.id == entry.id for f in data.figures):
+        return "a figure without numbers, compared in words"
+    if any(h.id == entry.id for h in data.hyperparameters):
+        return "the hyperparameters a search chose (no test table of its own)"
+    episodes = data.table(entry.id).test_episodes
+    if episodes is None:
+        return "no test episodes"
+    if isinstance(episodes, dict):
+        return "test episodes: " + "; ".join(f"{c} {n}" for c, n in episodes.items())
+    return f"{episodes} test episodes per agent"
+
+
+def _wrap(label: str, text: str) -> list[str]:
+    """``text`` under a left-hand ``label``, wrapped at WIDTH columns."""
+    return textwrap.wrap(
+        text, WIDTH, initial_indent=f"      {label:<9}", subsequent_indent=" " * INDENT
+    )
+
+
+def describe(entry: Entry, wired: bool) -> list[str]:
+    """The listing's lines for one ID."""
+    state = "" if wired else "  [not wired yet]"
+    lines = [f"{entry.id:<5} {entry.title}{state}"]
+    rules = {rule.text for rule in entry.selection.values()}
+    shows = (
+        rules.pop()
+        if len(rules) == 1
+        else "; ".join(f"{column}: {rule.text}" for column, rule in entry.selection.items())
+    )
+    lines += _wrap("thesis", f"{_protocol(entry)}; shows {shows}")
+    for scale in SCALES:
+        when = "seconds" if scale == "smoke" else _duration(entry.minutes(scale))
+        for i, work in enumerate(entry.work[scale]):
+            lead = f"{scale:<9}{when:<10}" if i == 0 else " " * 19
+            lines += textwrap.wrap(
+                work.describe(), WIDTH, initial_indent=f"      {lead}", subsequent_indent=" " * 25
+            )
+    if entry.after:
+        lines += _wrap("after", ", ".join(entry.after))
+    for note in entry.notes:
+        lines += _wrap("note", note)
+    return lines
+
+
+def listing() -> str:
+    """Every ID with what it needs at each scale."""
+    head = textwrap.wrap(
+        "lander reproduce ID [--scale full|reduced|smoke] [--out DIR] regenerates one of "
+        "these beside the thesis's numbers. Scales: full = the thesis's budget; reduced = "
+        "at most about 2 hours on 2 cores (the default); smoke = seconds. Times are "
+        "estimates for a 2-core machine.",
+        WIDTH,
+    )
+    body = [line for e in CATALOGUE.values() for line in describe(e, e.id in RUNNERS)]
+    return "\n".join([*head, "", *body])
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.id is None:
+        print(listing())
+        return 0
+    scale: Scale = args.scale
+    check_wired(args.id, scale)  # before any work or any file
+    command = shlex.join(["lander", "reproduce", args.id, "--scale", scale, "--out", str(args.out)])
+    bar = tqdm(unit="step", desc=f"reproduce {args.id}", file=sys.stderr)
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        text, _ = reproduce(args.id, scale, command, progress)
+    finally:
+        bar.close()
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / output_name(args.id)
+    path.write_text(text)
+    print(text)
+    print(f"written to {path}")
+    return 0

@@ -1,0 +1,38 @@
+"""The thesis's results regenerated beside its numbers (``lander reproduce``).
+
+- :mod:`~studies.reproduce.thesis`: the thesis's numbers, held as data and validated.
+- :mod:`~studies.reproduce.catalogue`: what each result needs at each scale.
+- :mod:`~studies.reproduce.selection`: the thesis's rules for the agent a table shows.
+- :mod:`~studies.reproduce.table`: our numbers beside the thesis's, as markdown.
+- :mod:`~studies.reproduce.run`: one ID run end to end, with its provenance.
+"""
+
+from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale
+from studies.reproduce.result import Reproduction
+from studies.reproduce.run import RUNNERS, NotWiredError, check_wired, output_name, reproduce
+from studies.reproduce.selection import RULES, Rule, best_seed
+from studies.reproduce.table import Measured, Provenance, comparison_markdown, format_value
+from studies.reproduce.thesis import ThesisData, ThesisTable, thesis_data
+
+__all__ = [
+    "CATALOGUE",
+    "RULES",
+    "RUNNERS",
+    "SCALES",
+    "Entry",
+    "Measured",
+    "NotWiredError",
+    "Provenance",
+    "Reproduction",
+    "Rule",
+    "Scale",
+    "ThesisData",
+    "ThesisTable",
+    "best_seed",
+    "check_wired",
+    "comparison_markdown",
+    "format_value",
+    "output_name",
+    "reproduce",
+    "thesis_data",
+]

@@ -1,0 +1,88 @@
+"""Running one ID of the catalogue: its runner, the timing, the provenance, the table.
+
+A runner takes the scale and a progress callback and returns a :class:`Reproduction`.
+IDs whose work goes through the study engine get their runners once that engine's
+interface is settled; until then :func:`check_wired` refuses them in one line.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from studies.reproduce.catalogue import CATALOGUE, SCALES
+from studies.reproduce.demonstrations import run_table_5_2
+from studies.reproduce.provenance import git_commit, machine_description
+from studies.reproduce.result import Reproduction
+from studies.reproduce.table import Provenance, comparison_markdown
+from studies.reproduce.thesis import thesis_data
+
+Progress = Callable[[int, int], None]
+Runner = Callable[[str, Progress | None], Reproduction]
+
+RUNNERS: dict[str, Runner] = {"5.2": run_table_5_2}
+"""The IDs that run today."""
+
+
+class NotWiredError(ValueError):
+    """An ID of the catalogue that has no runner yet."""
+
+
+def check_wired(result_id: str, scale: str) -> None:
+    """Refuse an unknown ID or scale, or an ID without a runner, before any work."""
+    if result_id not in CATALOGUE:
+        raise ValueError(f"ID {result_id!r} is unknown; allowed: {', '.join(CATALOGUE)}")
+    if scale not in SCALES:
+        raise ValueError(f"--scale {scale!r} is unknown; allowed: {', '.join(SCALES)}")
+    if result_id not in RUNNERS:
+        raise NotWiredError(
+            f"{result_id} is not wired yet (it needs the study engine); wired so far: "
+            f"{', '.join(RUNNERS)}"
+        )
+
+
+def output_name(result_id: str) -> str:
+    """The file an ID's table is written to: ``table_5.2.md`` (``figure_6.10.md``)."""
+    is_figure = any(f.id == result_id for f in thesis_data().figures)
+    return f"{'figure' if is_figure else 'table'}_{result_id}.md"
+
+
+def reproduce(
+    result_id: str, scale: str, command: str, progress: Progress | None = None
+) -> tuple[str, Reproduction]:
+    """Run ``result_id`` at ``scale`` and return its markdown beside the thesis's.
+
+    Args:
+        result_id: an ID of :data:`CATALOGUE` with a runner.
+        scale: ``full``, ``reduced`` or ``smoke``.
+        command: the command line that asked for it, for the provenance.
+        progress: called with (done, total) as the work advances.
+
+    Returns:
+        (the markdown section, our rows).
+    """
+    check_wired(result_id, scale)
+    started = time.perf_counter()
+    result = RUNNERS[result_id](scale, progress)
+    provenance = Provenance(
+        command=command,
+        commit=git_commit(),
+        scale=scale,
+        seeds=result.seeds,
+        budget=result.budget,
+        wall_time_s=time.perf_counter() - started,
+        machine=machine_description(),
+    )
+    table = thesis_data().table(result.table_id)
+    return comparison_markdown(table, result.measured, provenance, result.notes), result
+
+
+__all__ = [
+    "RUNNERS",
+    "NotWiredError",
+    "Progress",
+    "Runner",
+    "check_wired",
+    "output_name",
+    "reproduce",
+]

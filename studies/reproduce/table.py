@@ -1,0 +1,234 @@
+"""Our numbers beside the thesis's, row by row, as markdown, with their provenance.
+
+:func:`comparison_markdown` is pure: it formats what it is given and measures nothing.
+Each metric of each thesis column gets the thesis's row and then one row per variant of
+ours (e.g. the best seed and all seeds pooled); a check column flags a difference beyond
+the spread: our mean outside the thesis's min-max, or the thesis's mean outside our 95 %
+interval over seeds when we give one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+from studies.reproduce.thesis import METRICS, STATISTICS, ThesisRow, ThesisTable, metric_label
+
+MISSING = "-"
+"""What a cell shows where a side gives no number."""
+
+
+@dataclass(frozen=True)
+class Measured:
+    """One row of ours: the statistics of one metric for one thesis column."""
+
+    metric: str
+    values: Mapping[str, float]
+    """Statistic (``mean``, ``min``, ...) -> value."""
+    label: str = "ours"
+    """What the row is, e.g. ``ours: best seed (3)`` or ``ours: 8 seeds pooled``."""
+    column: str = ""
+    """The thesis column it compares with (a column the thesis lacks gets its own group)."""
+    ci: tuple[float, float] | None = None
+    """95 % bootstrap interval of the mean over seeds, where there are seeds."""
+
+    def __post_init__(self) -> None:
+        if self.metric not in METRICS:
+            raise ValueError(f"metric {self.metric!r} is unknown; allowed: {sorted(METRICS)}")
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a table of ours came from."""
+
+    command: str
+    commit: str
+    scale: str
+    seeds: str
+    budget: str
+    """What ran, e.g. ``33 initial conditions`` or ``8 seeds x 4000 episodes``."""
+    wall_time_s: float
+    machine: str
+
+
+def format_value(value: float) -> str:
+    """One of our numbers as a table shows it: integers plainly, else 4 significant figures,
+    without an exponent from 1e-3 up."""
+    if not math.isfinite(value):
+        return str(value)
+    if value == int(value) and abs(value) < 1e15:
+        return str(int(value))
+    magnitude = abs(value)
+    if magnitude >= 1e4:
+        return f"{value:.0f}"
+    return f"{value:.4g}" if magnitude >= 1e-3 else f"{value:.3g}"
+
+
+def format_thesis(value: float) -> str:
+    """One of the thesis's numbers, as it printed it (its own digits, no padding)."""
+    return str(int(value)) if value == int(value) else f"{value:.10g}"
+
+
+def _verdict(ours: Measured, thesis: Mapping[str, float]) -> str:
+    """What the check column says for one row of ours."""
+    mean = ours.values.get("mean")
+    if mean is None:
+        return ""
+    if ours.ci is not None and "mean" in thesis:
+        low, high = ours.ci
+        if not low <= thesis["mean"] <= high:
+            return "thesis mean outside our 95% CI"
+    if "min" in thesis and "max" in thesis and not thesis["min"] <= mean <= thesis["max"]:
+        return "our mean outside thesis min-max"
+    return ""
+
+
+def _cells(
+    values: Mapping[str, float], statistics: Sequence[str], fmt: Callable[[float], str]
+) -> list[str]:
+    return [fmt(values[s]) if s in values else MISSING for s in statistics]
+
+
+def _rows(lead: list[str], rows: list[list[str]]) -> list[str]:
+    """Markdown lines of one group: ``lead`` (agent, metric) printed on its first row only."""
+    return [
+        "| " + " | ".join((lead if i == 0 else [""] * len(lead)) + row) + " |"
+        for i, row in enumerate(rows)
+    ]
+
+
+@dataclass
+class _Group:
+    """The rows of one (column, metric): the thesis's (if it has one), then ours."""
+
+    column: str
+    metric: str
+    thesis: dict[str, float] | None = None
+    where: str | None = None
+    ours: list[Measured] = field(default_factory=list)
+
+
+def _groups(thesis_rows: Sequence[ThesisRow], ours: Sequence[Measured]) -> list[_Group]:
+    """The groups in the thesis's order, then those only we have, in our order."""
+    groups: dict[tuple[str, str], _Group] = {}
+    for r in thesis_rows:
+        g = groups.setdefault((r.column, r.metric), _Group(r.column, r.metric, {}, r.where))
+        assert g.thesis is not None
+        g.thesis[r.statistic] = r.value
+    for m in ours:
+        groups.setdefault((m.column, m.metric), _Group(m.column, m.metric)).ours.append(m)
+    return list(groups.values())
+
+
+def _grid(groups: Sequence[_Group], statistics: Sequence[str], with_column: bool) -> list[str]:
+    head = [*(["agent"] if with_column else []), "metric", "source", *statistics, "check"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for g in groups:
+        lead = [g.column, metric_label(g.metric)] if with_column else [metric_label(g.metric)]
+        rows: list[list[str]] = []
+        if g.thesis is not None:
+            source = f"thesis (§{g.where})" if g.where else "thesis"
+            rows.append([source, *_cells(g.thesis, statistics, format_thesis), ""])
+        for m in g.ours:
+            cells = _cells(m.values, statistics, format_value)
+            rows.append([m.label, *cells, _verdict(m, g.thesis or {})])
+        lines += _rows(lead, rows)
+    return lines
+
+
+def _text_grid(
+    thesis_rows: Sequence[ThesisRow], ours: Sequence[Measured], with_column: bool
+) -> list[str]:
+    """The numbers of the thesis's prose: one value per row, ``quantity, statistic``."""
+    head = [*(["agent"] if with_column else []), "quantity", "source", "value"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    groups: dict[tuple[str, str, str], list[list[str]]] = {}
+    for r in thesis_rows:
+        source = f"thesis (§{r.where})" if r.where else "thesis"
+        groups.setdefault((r.column, r.metric, r.statistic), []).append(
+            [source, format_thesis(r.value)]
+        )
+    for m in ours:
+        for statistic, value in m.values.items():
+            groups.setdefault((m.column, m.metric, statistic), []).append(
+                [m.label, format_value(value)]
+            )
+    for (column, metric, statistic), rows in groups.items():
+        lead = [f"{metric_label(metric)}, {statistic}"]
+        lines += _rows([column, *lead] if with_column else lead, rows)
+    return lines
+
+
+def _statistics(
+    preferred: Sequence[str], rows: Sequence[ThesisRow], ours: Sequence[Measured]
+) -> list[str]:
+    """The statistic columns: those in use, ``preferred`` first, then in STATISTICS order."""
+    used = {r.statistic for r in rows} | {s for m in ours for s in m.values}
+    first = [s for s in preferred if s in used]
+    return first + [s for s in STATISTICS if s in used and s not in first]
+
+
+def comparison_markdown(
+    table: ThesisTable,
+    ours: Sequence[Measured],
+    provenance: Provenance,
+    notes: Sequence[str] = (),
+) -> str:
+    """The markdown section of one table: heading, the grid of the table's numbers, a grid
+    of the numbers the thesis states in its text (when it does), notes, the provenance.
+
+    Args:
+        table: the thesis's table.
+        ours: our rows; a metric or column the thesis's table lacks gets its own group,
+            one whose (column, metric) is among the table's text rows goes to the text grid.
+        provenance: where our numbers came from.
+        notes: lines on how ours were made, printed under the grids.
+    """
+    text_metrics = {(r.column, r.metric) for r in table.text}
+    in_text = [m for m in ours if (m.column, m.metric) in text_metrics]
+    in_table = [m for m in ours if (m.column, m.metric) not in text_metrics]
+    with_column = any(r.column for r in table.rows) or any(m.column for m in ours)
+    episodes = table.test_episodes
+    if isinstance(episodes, dict):
+        tested = "; ".join(f"{c}: {n}" for c, n in episodes.items())
+        tested = f"thesis test episodes: {tested}"
+    else:
+        tested = f"thesis test episodes: {episodes}" if episodes else ""
+    lines = [f"## Table {table.id} (thesis §{table.section})", "", table.caption + "."]
+    if tested:
+        lines += ["", tested]
+    lines += [""]
+    lines += _grid(
+        _groups(table.rows, in_table),
+        _statistics(table.statistics, table.rows, in_table),
+        with_column,
+    )
+    if table.text:
+        lines += ["", "Stated in the thesis's text:", ""]
+        lines += _text_grid(table.text, in_text, with_column)
+    if notes:
+        lines += ["", "Notes:", "", *(f"- {note}" for note in notes)]
+    p = provenance
+    lines += [
+        "",
+        "Provenance:",
+        "",
+        f"- command: `{p.command}`",
+        f"- commit: {p.commit}",
+        f"- scale: {p.scale} ({p.budget})",
+        f"- seeds: {p.seeds}",
+        f"- wall time: {p.wall_time_s:.1f} s",
+        f"- machine: {p.machine}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+__all__ = [
+    "MISSING",
+    "Measured",
+    "Provenance",
+    "comparison_markdown",
+    "format_thesis",
+    "format_value",
+]

@@ -1,0 +1,112 @@
+"""``lander reproduce``: the listing, Table 5.2 at smoke scale, and bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from studies.reproduce.catalogue import CATALOGUE
+from studies.reproduce.run import RUNNERS
+from studies.reproduce.thesis import thesis_data
+from tests.cli.helpers import run_main, tree_state
+
+
+def _grids(text: str) -> list[list[list[str]]]:
+    """The markdown tables of ``text``, each as rows of cells (header first, no rule)."""
+    grids: list[list[list[str]]] = []
+    current: list[list[str]] = []
+    for line in [*text.splitlines(), ""]:
+        if line.startswith("|"):
+            if not line.startswith("|---"):
+                current.append([c.strip() for c in line.strip().strip("|").split("|")])
+        elif current:
+            grids.append(current)
+            current = []
+    return grids
+
+
+def test_with_no_id_it_lists_every_id_and_what_each_needs(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    result = run_main(["reproduce"], capsys)
+    assert result.code == 0, result.err
+    lines = result.out.splitlines()
+    starts = [i for i, line in enumerate(lines) if line[:6].strip() in CATALOGUE]
+    assert [lines[i][:6].strip() for i in starts] == list(CATALOGUE)
+    for i, end in zip(starts, [*starts[1:], len(lines)], strict=True):
+        block = [line.strip() for line in lines[i:end]]
+        result_id = lines[i][:6].strip()
+        assert ("[not wired yet]" in lines[i]) == (result_id not in RUNNERS), lines[i]
+        for label in ("thesis", "full", "reduced", "smoke"):
+            assert any(line.split(" ", 1)[0] == label for line in block), (result_id, label)
+    assert tree_state(tmp_path) == {}
+
+
+def test_table_5_2_at_smoke_scale_has_the_thesis_column_of_the_data(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    out = tmp_path / "reproduce"
+    result = run_main(["reproduce", "5.2", "--scale", "smoke", "--out", str(out)], capsys)
+    assert result.code == 0, result.err
+    written = (out / "table_5.2.md").read_text()
+    assert written in result.out
+    assert written.startswith("## Table 5.2 (thesis §5.4.2)\n")
+    assert "- scale: smoke (3 of the 33 initial conditions of §5.4.1)" in written
+    grid, text_grid = _grids(written)
+    assert grid[0] == ["metric", "source", "mean", "min", "max", "std", "check"]
+    table = thesis_data().table("5.2")
+    labels = {
+        "position error (m)": "position_error_m",
+        "velocity error (m/s)": "velocity_error_mps",
+    }
+    labels["fuel (kg)"] = "fuel_kg"
+    metric = ""
+    seen: dict[str, int] = {}
+    for row in grid[1:]:
+        metric = labels[row[0]] if row[0] else metric
+        if row[1] == "thesis":
+            values = [float(c) for c in row[2:6]]
+            assert values == [table.value("", metric, s) for s in table.statistics]
+        else:
+            assert row[1].startswith("ours")
+            assert all(float(c) == float(c) for c in row[2:6])  # four numbers, none missing
+            seen[metric] = seen.get(metric, 0) + 1
+    assert set(seen) == set(table.metrics)
+    assert text_grid[0] == ["quantity", "source", "value"]
+    thesis_text = [row for row in text_grid[1:] if row[1].startswith("thesis")]
+    assert [float(row[2]) for row in thesis_text] == [r.value for r in table.text]
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["reproduce", "9.9"], "argument ID: invalid choice: '9.9' (choose from '4.3', '4.4'"),
+        (["reproduce", "5.2", "--scale", "huge"], "argument --scale: invalid choice: 'huge'"),
+        (
+            ["reproduce", "4.4"],
+            "4.4 is not wired yet (it needs the study engine); wired so far: 5.2",
+        ),
+        (["reproduce", "6.10", "--scale", "smoke"], "6.10 is not wired yet"),
+        (["reproduce", "5.2", "--out", "a-file"], "a-file exists and is not a folder"),
+    ],
+)
+def test_bad_input_is_one_line_and_writes_nothing(
+    argv: list[str],
+    says: str,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a-file").write_text("not a folder\n")
+    before = tree_state(tmp_path)
+    result = run_main(argv, capsys)
+    assert result.code == 2
+    assert len(result.error_lines) == 1, result.err
+    assert result.error_lines[0].startswith("lander reproduce: error: ")
+    assert says in result.error_lines[0]
+    assert "Traceback" not in result.err
+    assert result.out == ""
+    assert tree_state(tmp_path) == before

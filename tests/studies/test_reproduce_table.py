@@ -1,0 +1,173 @@
+"""The table writer on made-up inputs: the expected markdown is written out by hand."""
+
+from __future__ import annotations
+
+import pytest
+
+from studies.reproduce.provenance import cpu_model, git_commit
+from studies.reproduce.table import (
+    Measured,
+    Provenance,
+    comparison_markdown,
+    format_thesis,
+    format_value,
+)
+from studies.reproduce.thesis import ThesisTable
+
+PROVENANCE = Provenance(
+    command="lander reproduce 9.1 --scale smoke",
+    commit="abc123",
+    scale="smoke",
+    seeds="0-1",
+    budget="2 seeds x 3 episodes",
+    wall_time_s=12.345,
+    machine="Some CPU, 2 cores",
+)
+
+
+def _table(**fields: object) -> ThesisTable:
+    base: dict[str, object] = {
+        "id": "9.1",
+        "section": "9.2.3",
+        "caption": "A made-up table of two agents",
+        "statistics": ["mean", "min", "max", "std"],
+        "rows": [],
+    }
+    return ThesisTable.model_validate({**base, **fields})
+
+
+def _four(mean: float, low: float, high: float, std: float) -> dict[str, float]:
+    return {"mean": mean, "min": low, "max": high, "std": std}
+
+
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [(286.0, "286"), (282.2691, "282.3"), (0.78443, "0.7844"), (7406.891, "7407"),
+     (12345.6, "12346"), (2.88e-5, "2.88e-05"), (-0.309, "-0.309")],
+)  # fmt: skip
+def test_our_numbers_keep_four_significant_figures(value: float, text: str) -> None:
+    assert format_value(value) == text
+
+
+@pytest.mark.parametrize(
+    ("value", "text"),
+    [(286.0, "286"), (154.82, "154.82"), (7406.891, "7406.891"), (2.88e-5, "2.88e-05"),
+     (0.1678, "0.1678")],
+)  # fmt: skip
+def test_the_thesis_numbers_print_as_transcribed(value: float, text: str) -> None:
+    assert format_thesis(value) == text
+
+
+def test_a_table_with_columns_text_rows_and_checks() -> None:
+    table = _table(
+        test_episodes=5000,
+        rows=[
+            ["a", "xy_position_m", "m", 2.5, 0.03, 10.8, 1.2],
+            ["a", "fuel_kg", "kg", 295.5, 254.9, 408.8, 18.1],
+        ],
+        text=[
+            {"column": "a", "metric": "landed", "statistic": "count", "value": 283, "unit": ""},
+        ],
+    )
+    best, pooled = "ours: best seed (1)", "ours: 2 seeds pooled"
+    ours = [
+        Measured("xy_position_m", _four(3.0, 0.1, 9.0, 1.0), best, "a"),
+        Measured("xy_position_m", _four(12.0, 0.1, 99.0, 5.0), pooled, "a", (2.0, 20.0)),
+        Measured("fuel_kg", _four(300.25, 250.0, 410.0, 20.0), pooled, "a", (301.0, 310.0)),
+        Measured("landed", {"count": 17}, pooled, "a"),
+    ]
+    expected = """\
+## Table 9.1 (thesis §9.2.3)
+
+A made-up table of two agents.
+
+thesis test episodes: 5000
+
+| agent | metric | source | mean | min | max | std | check |
+|---|---|---|---|---|---|---|---|
+| a | xy-position (m) | thesis | 2.5 | 0.03 | 10.8 | 1.2 |  |
+|  |  | ours: best seed (1) | 3 | 0.1 | 9 | 1 |  |
+|  |  | ours: 2 seeds pooled | 12 | 0.1 | 99 | 5 | our mean outside thesis min-max |
+| a | fuel (kg) | thesis | 295.5 | 254.9 | 408.8 | 18.1 |  |
+|  |  | ours: 2 seeds pooled | 300.2 | 250 | 410 | 20 | thesis mean outside our 95% CI |
+
+Stated in the thesis's text:
+
+| agent | quantity | source | value |
+|---|---|---|---|
+| a | test episodes that reach the ground, count | thesis | 283 |
+|  |  | ours: 2 seeds pooled | 17 |
+
+Notes:
+
+- a note
+
+Provenance:
+
+- command: `lander reproduce 9.1 --scale smoke`
+- commit: abc123
+- scale: smoke (2 seeds x 3 episodes)
+- seeds: 0-1
+- wall time: 12.3 s
+- machine: Some CPU, 2 cores
+"""
+    assert comparison_markdown(table, ours, PROVENANCE, ["a note"]) == expected
+
+
+def test_a_column_only_we_have_follows_the_thesis_columns() -> None:
+    table = _table(
+        statistics=["mean", "max"],
+        rows=[
+            ["PC", "update_duration_ms", "ms", 5.06, 22.86],
+            ["Jetson", "update_duration_ms", "ms", 47.5, 88.6],
+        ],
+        text=[
+            {
+                "metric": "trajectories",
+                "statistic": "count",
+                "value": 33,
+                "unit": "",
+                "where": "5.4.1",
+            }
+        ],
+    )
+    ours = [
+        Measured("update_duration_ms", {"mean": 0.61, "max": 1.25, "min": 0.5}, column="this host"),
+    ]
+    expected = """\
+## Table 9.1 (thesis §9.2.3)
+
+A made-up table of two agents.
+
+| agent | metric | source | mean | max | min | check |
+|---|---|---|---|---|---|---|
+| PC | update duration (ms) | thesis | 5.06 | 22.86 | - |  |
+| Jetson | update duration (ms) | thesis | 47.5 | 88.6 | - |  |
+| this host | update duration (ms) | ours | 0.61 | 1.25 | 0.5 |  |
+
+Stated in the thesis's text:
+
+| agent | quantity | source | value |
+|---|---|---|---|
+|  | optimal trajectories solved, count | thesis (§5.4.1) | 33 |
+
+Provenance:
+
+- command: `lander reproduce 9.1 --scale smoke`
+- commit: abc123
+- scale: smoke (2 seeds x 3 episodes)
+- seeds: 0-1
+- wall time: 12.3 s
+- machine: Some CPU, 2 cores
+"""
+    assert comparison_markdown(table, ours, PROVENANCE) == expected
+
+
+def test_the_cpu_model_is_read_from_cpuinfo() -> None:
+    text = "processor\t: 0\nvendor_id\t: X\nmodel name\t: Intel(R)  Core(TM) i7-4790 CPU\n"
+    assert cpu_model(text) == "Intel(R) Core(TM) i7-4790 CPU"
+    assert cpu_model("processor\t: 0\n") is None
+
+
+def test_outside_a_git_checkout_the_commit_is_unknown(tmp_path) -> None:
+    assert git_commit(tmp_path) == "unknown"
