@@ -1,10 +1,11 @@
 """``lander sweep`` and ``lander quickstart``: run or resume a study from a TOML spec.
 
-A TPE/grid spec runs on the Optuna engine, an eqlm-grid spec on the grid runner. Every
-input (spec, options, stores, Ray address) is checked before any work starts, so that bad
-input is one line on stderr, exit status 2, and nothing written; a study that already has
-its trial count says so and starts no Ray. Ctrl-C, SIGTERM and SIGHUP stop a sweep cleanly:
-its running trials are marked interrupted and re-queued, and it exits 130.
+Every spec runs on the one study engine (``studies.engine``): a TPE/grid spec as the
+Optuna kind, an eqlm-grid spec as the grid kind. Every input (spec, options, stores, Ray
+address) is checked before any work starts, so that bad input is one line on stderr, exit
+status 2, and nothing written; a study that already has its trial count says so and starts
+no Ray. Ctrl-C, SIGTERM and SIGHUP stop a sweep cleanly: its running trials are marked
+interrupted and re-queued, and it exits 130.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from tqdm import tqdm
 from cli import options
 from cli.args import positive_int
 from studies.errors import StudyError
+from studies.kind import Progress
 from studies.spec import StudySpec
 from studies.stores import (
     check_ray_address,
@@ -90,16 +92,33 @@ def add_parser(sub: Any) -> None:
     q.set_defaults(func=run_quickstart, spec=None, refine=None, extra_seeds=None)
 
 
-def _bar(total: int) -> Any:
-    bar = tqdm(total=total, unit="trial", desc="sweep", dynamic_ncols=True)
+class _Bars:
+    """One progress bar per phase of the engine's :class:`~studies.kind.Progress`."""
 
-    def update(p: Any) -> None:
-        bar.total = p.total
-        bar.update(p.done - bar.n)
-        best = "-" if p.best is None else f"{p.best:.3f}"
-        bar.set_postfix(running=p.running, best=best, seeds_per_s=f"{p.seeds_per_s:.2f}")
+    def __init__(self) -> None:
+        self.bar: Any = None
+        self.phase: str | None = None
 
-    return bar, update
+    def __call__(self, p: Progress) -> None:
+        if p.phase != self.phase:
+            self.close()
+            self.bar = tqdm(
+                total=p.total,
+                initial=p.done,
+                unit=p.unit,
+                desc=p.label or p.phase,
+                dynamic_ncols=True,
+            )
+            self.phase = p.phase
+        self.bar.total = p.total
+        self.bar.update(p.done - self.bar.n)
+        if p.details:
+            self.bar.set_postfix(dict(p.details))
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def _root_option(root: Path) -> str:
@@ -136,18 +155,18 @@ def run(args: argparse.Namespace) -> int:
     sweep_options = SweepOptions(args.n_trials, storage, tracking, args.ray_address, args.root)
     # Opens the stores and checks the study (changed spec, another driver) before Ray starts.
     driver = StudyDriver(spec, sweep_options)
-    if driver.nothing_to_run():
-        have = driver.finished()
+    trials = driver.trials
+    if trials.nothing_to_run():
         print(
-            f"study {spec.name!r} already has {have} of {driver.n_trials} trials; nothing to "
-            "run (raise --n-trials to run more)"
+            f"study {spec.name!r} already has {trials.counted()} of {trials.n_trials} trials; "
+            "nothing to run (raise --n-trials to run more)"
         )
         return 0
-    bar, update = _bar(driver.n_trials)
+    bars = _Bars()
     try:
-        summary = driver.run(update)
+        summary = driver.run(bars)
     except SweepInterrupted as stop:
-        bar.close()
+        bars.close()
         print(
             f"lander {args.command}: interrupted; {stop.interrupted} running trials marked "
             "interrupted and re-queued; run the same command to resume",
@@ -155,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
         )
         return 130
     finally:
-        bar.close()
+        bars.close()
     name, root = summary.study_name, args.root
     at_storage = _store_option("--storage", storage, default_storage(root), root)
     at_tracking = _store_option("--tracking-uri", tracking, default_tracking_uri(root), root)
@@ -173,30 +192,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-class _GridProgress:
-    """One bar per phase: pretraining episodes, then grid cells."""
-
-    def __init__(self) -> None:
-        self.bar: Any = None
-        self.phase: str | None = None
-
-    def __call__(self, phase: str, done: int, total: int) -> None:
-        if phase != self.phase:
-            self.close()
-            unit, desc = ("episode", "pretraining") if phase == "pretrain" else ("cell", "cells")
-            self.bar = tqdm(total=total, initial=done, unit=unit, desc=desc, dynamic_ncols=True)
-            self.phase = phase
-        self.bar.total = total
-        self.bar.update(done - self.bar.n)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
-
-
 def _run_grid(args: argparse.Namespace, spec: Any) -> int:
-    from studies.eqlm_grid import check_refine, run_grid
+    from studies.engine import Engine, SweepOptions
+    from studies.eqlm_grid import check_refine
+    from studies.kinds.eqlm_grid import GridKind
 
     for option, value in (("--n-trials", args.n_trials), ("--storage", args.storage)):
         if value is not None:
@@ -213,17 +212,13 @@ def _run_grid(args: argparse.Namespace, spec: Any) -> int:
     uri = args.tracking_uri or spec.tracking_uri or default_tracking_uri(args.root)
     check_tracking_uri(uri, "--tracking-uri" if args.tracking_uri else f"{args.spec}: tracking_uri")
     check_ray_address(args.ray_address)
-    bars = _GridProgress()
-    try:
-        result = run_grid(
-            spec,
-            uri,
-            args.root,
-            args.ray_address,
-            bars,
-            refine=args.refine,
-            extra_seeds=extra_seeds,
-        )
+    engine = Engine(
+        GridKind(spec, args.refine, extra_seeds),
+        SweepOptions(tracking_uri=uri, ray_address=args.ray_address, root=args.root),
+    )
+    bars = _Bars()
+    try:  # an interrupt keeps the finished cells; it ends as any Ctrl-C does (exit 130)
+        result = engine.run(bars)
     finally:
         bars.close()
     root, name = args.root, spec.name

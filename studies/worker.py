@@ -1,9 +1,11 @@
-"""The unit of work of a study: train a batch of seeds of one trial and record them.
+"""The unit of work of a TPE or grid study: train a batch of seeds of one trial, record them.
 
-:func:`train_seed_batch` is a plain function (Ray wraps it as a task). It trains the seeds
-with the batched trainer, evaluates them if asked, writes one MLflow child run per seed
-(tagged with the trial's parent run) with its metric histories and artifacts, and returns
-each seed's loss. It never touches the Optuna storage: only the driver does.
+:func:`train_seed_batch` is a plain function (the engine runs it as a Ray task). It trains
+the seeds with the batched trainer, evaluates them if asked, writes one MLflow child run
+per seed (tagged with the trial's parent run) with its metric histories and artifacts, and
+returns each seed's loss. It never touches the Optuna storage: only the driver does. The
+seed's network is saved as :func:`lander.vocabulary.network_file` of the experiment's
+scheme (``qnetwork.pt`` in an experiment stored before the scheme tag).
 """
 
 from __future__ import annotations
@@ -23,14 +25,37 @@ from agents.evaluate import evaluate
 from agents.registry import kind_of
 from lander.config import EnvConfig
 from lander.demo_file import load_demonstrations
+from lander.vocabulary import (
+    CURVE_COLUMNS,
+    CURVE_FILE,
+    DIVERGED_AT,
+    EPISODE_PREFIX,
+    GLIDESLOPE_RATE,
+    LEARNING_CURVE_FILE,
+    LOSS,
+    RUN_SEED,
+    SCHEME,
+    SUCCESS_RATE,
+    TAG_DIVERGED,
+    TAG_KIND,
+    TAG_NODE,
+    TAG_PARENT,
+    TAG_SEED,
+    TAG_STUDY,
+    TAG_TRIAL,
+    TERMINAL_METRICS,
+    TEST_FILE,
+    TEST_PREFIX,
+    TEST_TABLE_FILE,
+    TRAJECTORY_FILE,
+    network_file,
+)
 from studies.losses import seed_loss
 
 #: MLflow accepts at most 1000 metrics per log_batch call.
 MLFLOW_BATCH = 1000
 #: ... and at most 100 params.
 MLFLOW_PARAMS_BATCH = 100
-EMPTY_CURVE = ("seed", "episode", "return", "steps", "epsilon")
-TEST_METRICS = ("xy_position_m", "xy_velocity_mps", "z_velocity_mps", "fuel_kg")
 
 
 @dataclass
@@ -55,6 +80,9 @@ class SeedTask:
     test_env: dict[str, Any] = field(default_factory=dict)
     run_params: dict[str, str] = field(default_factory=dict)
     """The trial's parameters as logged on its parent run; logged on every seed run too."""
+    scheme: int = SCHEME
+    """The experiment's scheme (:func:`lander.vocabulary.stored_scheme`): which name the
+    seed's network artifact gets."""
 
 
 @dataclass
@@ -78,7 +106,7 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
     client = MlflowClient(task.tracking_uri)
     frame = result.episodes
     if "seed" not in frame:  # every seed diverged before its first episode ended
-        frame = pd.DataFrame({c: pd.Series(dtype="float64") for c in EMPTY_CURVE})
+        frame = pd.DataFrame({c: pd.Series(dtype="float64") for c in CURVE_COLUMNS})
     out = SeedTaskResult(env_steps=int(frame["steps"].sum()))
     extra: dict[str, dict[str, Any]] = {}
     for i, seed in enumerate(task.seeds):
@@ -88,23 +116,23 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
             run_name=f"trial-{task.trial}-seed-{seed}",
             start_time=started,  # the seeds train together: the batch's training time
             tags={
-                "mlflow.parentRunId": task.parent_run_id,
-                "lander.study": task.study,
-                "lander.trial": str(task.trial),
-                "lander.seed": str(seed),
-                "lander.kind": "seed",
-                "lander.node": _node_id(),
+                TAG_PARENT: task.parent_run_id,
+                TAG_STUDY: task.study,
+                TAG_TRIAL: str(task.trial),
+                TAG_SEED: str(seed),
+                TAG_KIND: RUN_SEED,
+                TAG_NODE: _node_id(),
             },
         )
         run_id = run.info.run_id
         metrics = _curve_metrics(curve)
         if seed in result.diverged:
             out.diverged[seed] = result.diverged[seed]
-            metrics.append(Metric("diverged_at_episode", result.diverged[seed], _now(), 0))
+            metrics.append(Metric(DIVERGED_AT, result.diverged[seed], _now(), 0))
         else:
             loss = seed_loss(curve["return"].to_numpy(), task.loss, task.loss_last_n)
             out.seed_losses[seed] = loss
-            metrics.append(Metric("loss", loss, _now(), 0))
+            metrics.append(Metric(LOSS, loss, _now(), 0))
             if task.test_episodes > 0:
                 test_env = env.replace(**task.test_env) if task.test_env else env
                 table, test_frame = evaluate(
@@ -116,11 +144,11 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
                 )
                 metrics.extend(_table_metrics(table))
                 extra[run_id] = {
-                    "test_episodes.parquet": test_frame,
-                    "example_trajectory.parquet": example_trajectory(
+                    TEST_FILE: test_frame,
+                    TRAJECTORY_FILE: example_trajectory(
                         result.policies[i], test_env, kind.continuous, seed
                     ),
-                    "test_table.md": test_table_markdown(table, seed, task.test_episodes),
+                    TEST_TABLE_FILE: test_table_markdown(table, seed, task.test_episodes),
                 }
         run_params = {**task.run_params, "seed": str(seed), "episodes": str(task.episodes)}
         params = [Param(k, v) for k, v in run_params.items()]
@@ -132,13 +160,13 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
             client,
             run_id,
             curve,
-            result.weights[i],
+            {network_file(seed, task.scheme): result.weights[i]},
             extra.get(run_id, {}),
             f"study {task.study}, trial {task.trial}, seed {seed}",
         )
         status = "FAILED" if seed in result.diverged else "FINISHED"
         if seed in result.diverged:
-            client.set_tag(run_id, "lander.diverged", "true")
+            client.set_tag(run_id, TAG_DIVERGED, "true")
         client.set_terminated(run_id, status, end_time=_now())  # after its tests and logs
     out.seconds = time.perf_counter() - t0
     return out
@@ -170,19 +198,19 @@ def _curve_metrics(curve: Any) -> list[Metric]:
         if column not in curve:
             continue
         for episode, value in zip(curve["episode"], curve[column], strict=True):
-            metrics.append(Metric(f"episode_{key}", float(value), ts, int(episode)))
+            metrics.append(Metric(f"{EPISODE_PREFIX}{key}", float(value), ts, int(episode)))
     return metrics
 
 
 def _table_metrics(table: Any) -> list[Metric]:
     ts = _now()
     out = []
-    for (label, row), key in zip(table.iterrows(), TEST_METRICS, strict=True):
+    for (label, row), key in zip(table.iterrows(), TERMINAL_METRICS, strict=True):
         del label
         for stat in ("mean", "min", "max", "std"):
-            out.append(Metric(f"test_{stat}_{key}", float(row[stat]), ts, 0))
-    out.append(Metric("test_success_rate", table.attrs["success_rate"], ts, 0))
-    out.append(Metric("test_glideslope_rate", table.attrs["glideslope_rate"], ts, 0))
+            out.append(Metric(f"{TEST_PREFIX}{stat}_{key}", float(row[stat]), ts, 0))
+    for rate in (SUCCESS_RATE, GLIDESLOPE_RATE):
+        out.append(Metric(f"{TEST_PREFIX}{rate}", table.attrs[rate], ts, 0))
     return out
 
 
@@ -256,10 +284,12 @@ def _log_artifacts(
     client: MlflowClient,
     run_id: str,
     curve: Any,
-    tensors: dict[str, Any],
+    networks: dict[str, dict[str, Any]],
     frames: dict[str, Any],
     title: str = "",
 ) -> None:
+    """The seed run's artifacts: ``frames`` (tables and texts by file name), its learning
+    curve as a figure and a table, and ``networks`` (tensors by file name)."""
     with tempfile.TemporaryDirectory() as tmp:
         for name, frame in frames.items():
             if isinstance(frame, str):
@@ -267,15 +297,15 @@ def _log_artifacts(
             else:
                 frame.to_parquet(Path(tmp) / name, index=False)
             client.log_artifact(run_id, str(Path(tmp) / name))
-        figure = Path(tmp) / "learning_curve.png"
+        figure = Path(tmp) / LEARNING_CURVE_FILE
         learning_curve_png(curve, figure, f"{title}")
         client.log_artifact(run_id, str(figure))
-        episodes = Path(tmp) / "episodes.parquet"
+        episodes = Path(tmp) / CURVE_FILE
         curve.to_parquet(episodes, index=False)
-        weights = Path(tmp) / "qnetwork.pt"
-        torch.save(tensors, weights)
         client.log_artifact(run_id, str(episodes))
-        client.log_artifact(run_id, str(weights))
+        for name, tensors in networks.items():
+            torch.save(tensors, Path(tmp) / name)
+            client.log_artifact(run_id, str(Path(tmp) / name))
 
 
 __all__ = ["SeedTask", "SeedTaskResult", "train_seed_batch"]

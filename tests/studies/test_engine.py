@@ -93,8 +93,11 @@ def test_tpe_sweep_end_to_end(tmp_path):
             assert child.info.start_time < first_metric - 50
             assert child.info.end_time >= first_metric
             names = {a.path for a in client.list_artifacts(child.info.run_id)}
-            expected = {"episodes.parquet", "qnetwork.pt", "test_table.md", "learning_curve.png"}
-            assert expected <= names
+            # A new experiment names the network by its seed; a stored one (scheme 1) keeps
+            # "qnetwork.pt" (tests/studies/test_schemes.py).
+            network = f"network_seed{child.data.tags['lander.seed']}.pt"
+            expected = {"episodes.parquet", network, "test_table.md", "learning_curve.png"}
+            assert expected <= names and "qnetwork.pt" not in names
             table = Path(client.download_artifacts(child.info.run_id, "test_table.md"))
             assert "Success rate" in table.read_text()
             assert table.read_text().count("\n| ") == 5  # header + 4 quantities

@@ -1,0 +1,117 @@
+"""Ray for the engine: start or join it, and run a kind's units as Ray tasks.
+
+A unit's plain function becomes a Ray task with ``max_retries=0`` (a trial's seeds are
+not trained twice behind the driver's back); a generator function becomes a streaming
+generator task that yields the unit's reports and then :class:`Done` with its result
+(see :mod:`studies.kind` for why streaming tasks rather than a reporter actor).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+from collections.abc import Callable, Generator
+from dataclasses import dataclass
+from typing import Any
+
+from studies.errors import StudyError
+from studies.kind import Unit
+
+
+def ensure_ray(address: str | None) -> bool:
+    """Start a local Ray, or join ``address`` (or RAY_ADDRESS); reuse one already running.
+
+    A ``host:port`` address is probed with a plain TCP connect first, so that an
+    unreachable cluster is a one-line error in seconds rather than a minute of retries.
+    Returns whether this call connected (False: a Ray was already initialised).
+    """
+    import ray
+
+    if ray.is_initialized():
+        return False
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if address in (None, "local"):
+        kwargs: dict[str, Any] = {"address": "local", "_node_ip_address": "127.0.0.1"}
+    else:
+        probe_address(address)
+        kwargs = {"address": address}
+    try:
+        context = ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
+    except Exception as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise StudyError(f"cannot reach Ray at {address!r}: {first}") from None
+    if kwargs["address"] == "local":  # a Ray we started: clean it up if we are killed
+        session_dir = (getattr(context, "address_info", None) or {}).get("session_dir")
+        if session_dir:
+            from studies.ray_reaper import start_reaper
+
+            start_reaper(os.getpid(), str(session_dir))
+    return True
+
+
+def probe_address(address: str | None) -> None:
+    """A cheap TCP check of a ``host:port`` Ray address (None, ``local``, ``auto``: none)."""
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if address in (None, "local"):
+        return
+    assert address is not None
+    target = address.split("://", 1)[-1]
+    host, _, port = target.rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto" and other forms: let Ray resolve them
+    try:
+        with socket.create_connection((host, int(port)), timeout=3.0):
+            pass
+    except OSError as exc:
+        raise StudyError(f"cannot reach Ray at {address!r}: {exc.strerror or exc}") from None
+
+
+@dataclass(frozen=True)
+class Done:
+    """The last item of a streaming unit's task: the value its generator returned."""
+
+    value: Any
+
+
+def _stream(fn: Callable[..., Generator[Any, None, Any]], *args: Any) -> Generator[Any, None, None]:
+    """Run a streaming unit: its reports, then :class:`Done` with its return value."""
+    result = yield from fn(*args)
+    yield Done(result)
+
+
+class Launcher:
+    """Submits units as Ray tasks (one remote function per shape, made once) and cancels
+    them."""
+
+    def __init__(self) -> None:
+        self._remotes: dict[tuple[Any, float], Any] = {}
+
+    def _remote(self, fn: Callable[..., Any], num_cpus: float, streaming: bool) -> Any:
+        import ray
+
+        key = (_stream if streaming else fn, num_cpus)
+        if key not in self._remotes:
+            options: dict[str, Any] = {"num_cpus": num_cpus, "max_retries": 0}
+            if streaming:
+                options["num_returns"] = "streaming"
+            self._remotes[key] = ray.remote(**options)(key[0])
+        return self._remotes[key]
+
+    def submit(self, unit: Unit) -> Any:
+        """Start ``unit``; returns its ObjectRef (an ObjectRefGenerator if it streams)."""
+        if unit.streaming:
+            return self._remote(unit.fn, unit.num_cpus, True).remote(unit.fn, *unit.args)
+        return self._remote(unit.fn, unit.num_cpus, False).remote(*unit.args)
+
+    @staticmethod
+    def cancel(ref: Any, force: bool) -> None:
+        """Cancel a unit's task; ``force`` kills its worker (the driver is stopping)."""
+        import ray
+
+        # Already finished, or Ray is going away: nothing to cancel.
+        with contextlib.suppress(Exception):
+            ray.cancel(ref, force=force)
+
+
+__all__ = ["Done", "Launcher", "ensure_ray", "probe_address"]

@@ -1,0 +1,300 @@
+"""The TPE and grid study kinds: Optuna ask/tell over trials of seed batches.
+
+For every trial the kind asks Optuna for parameters, opens the trial's MLflow parent run
+and hands the engine one unit per ``seeds_per_task`` seeds (:func:`studies.worker.
+train_seed_batch`, each batch trained together). It keeps ``trials_in_flight`` trials
+running, and when every unit of a trial is back it reduces the seed losses to the trial
+loss (upper end of the bootstrap CI), tells Optuna and closes the parent run. Resuming
+keeps finished trials; trials a killed or stopped driver left RUNNING are failed, marked
+``interrupted`` and their parameters re-enqueued, so nothing counts twice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import optuna
+from optuna.exceptions import UpdateFinishedTrialError
+from optuna.trial import FrozenTrial, TrialState
+
+from studies.errors import StudyError
+from studies.kind import Outcome, Progress, Unit, UnitKind
+from studies.kinds.optuna_study import ask_new, counted, load_study, tell
+from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, open_trial_run
+from studies.losses import bootstrap_random_state, trial_loss
+from studies.spec import StudySpec
+from studies.stores import mask_url
+from studies.worker import SeedTask, SeedTaskResult, train_seed_batch
+
+if TYPE_CHECKING:
+    from studies.engine.context import Context
+
+
+@dataclass
+class SweepSummary:
+    study_name: str
+    storage: str
+    tracking_uri: str
+    experiment_id: str
+    finished: int
+    best_value: float | None
+    best_params: dict[str, Any] = field(default_factory=dict)
+    stopped: str | None = None
+    """Why the study ended before its trial count (e.g. no unseen configuration left)."""
+
+
+@dataclass
+class TrialJob:
+    """A trial in flight: its units (seed batches) and what came back of them."""
+
+    trial: optuna.Trial
+    run_id: str
+    units: list[Unit]
+    results: list[SeedTaskResult] = field(default_factory=list)
+    error: str | None = None
+    refs: list[Any] = field(default_factory=list)
+    """The units' Ray refs, for a caller that submits them itself."""
+
+
+class OptunaKind(UnitKind):
+    """A ``tpe`` or ``grid`` study (see the module docstring)."""
+
+    uses_storage = True
+
+    def __init__(self, spec: StudySpec, n_trials: int | None = None) -> None:
+        self.spec = spec
+        self.name = spec.name
+        self.tag = spec.kind
+        self.storage_url = spec.storage
+        self.tracking_uri = spec.tracking_uri
+        self.n_trials = n_trials or spec.total_trials
+        self.jobs: dict[Any, TrialJob] = {}
+        """Trials in flight, by number."""
+        self.stopped: str | None = None
+        self.seeds_done = 0
+        self.t0: float | None = None
+
+    def check(self) -> None:
+        spec = self.spec
+        if spec.demos is not None and not Path(spec.demos).is_file():
+            raise StudyError(
+                f"spec {spec.name!r}: demos = {spec.demos!r} does not exist "
+                "(make it with `lander demos --out FILE`)"
+            )
+
+    def open(self, ctx: Context) -> None:
+        assert ctx.storage_url is not None  # the engine opens a storage for this kind
+        self.ctx = ctx
+        self.storage_shown = mask_url(ctx.storage_url)
+        self.study = load_study(self.spec, ctx.storage, ctx.storage_url)
+        self.experiment = ctx.experiment()
+
+    # ---------------------------------------------------------------- counts
+
+    def counted(self) -> int:
+        """How many trials of the study count (see :func:`~studies.kinds.optuna_study.counted`)."""
+        assert self.study is not None
+        return len(counted(self.study.get_trials(deepcopy=False)))
+
+    def nothing_to_run(self) -> bool:
+        return self.counted() >= self.n_trials
+
+    def best_trial(self) -> FrozenTrial | None:
+        assert self.study is not None
+        complete = self.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        return min(complete, key=lambda t: t.value) if complete else None  # type: ignore[arg-type,return-value]
+
+    # ---------------------------------------------------------------- resume
+
+    def recover(self) -> int:
+        """Fail and re-enqueue trials a killed driver left RUNNING; close stale runs."""
+        study, storage, client = self.study, self.ctx.storage, self.ctx.client
+        assert study is not None
+        recovered = 0
+        study_id = storage.get_study_id_from_name(study.study_name)
+        for t in study.get_trials(deepcopy=False):
+            run_id = t.user_attrs.get("mlflow_run_id")
+            if t.state == TrialState.RUNNING:
+                trial_id = storage.get_trial_id_from_study_id_trial_number(study_id, t.number)
+                storage.set_trial_user_attr(trial_id, "interrupted", True)
+                tell(study, t.number, state=TrialState.FAIL)
+                study.enqueue_trial(t.params, user_attrs={"retry_of": t.number})
+                if run_id:
+                    close_interrupted_run(client, self.experiment.id, run_id)
+                recovered += 1
+            elif run_id and t.state in (TrialState.COMPLETE, TrialState.FAIL):
+                run = client.get_run(run_id)
+                if run.info.status == "RUNNING":  # killed between tell and closing the run
+                    close_trial_run(client, run_id, self.spec, t)
+        self.jobs.clear()
+        return recovered
+
+    # --------------------------------------------------------------- launch
+
+    def next_units(self) -> list[Unit]:
+        if self.t0 is None:
+            self.t0 = time.perf_counter()
+        full = len(self.jobs) >= self.spec.parallel.trials_in_flight
+        if self.stopped is not None or full or self.counted() + len(self.jobs) >= self.n_trials:
+            return []
+        job = self.launch()
+        if job is None:
+            print(f"study {self.spec.name!r} stops: {self.stopped}", file=sys.stderr)
+            return []
+        self.jobs[job.trial.number] = job
+        return job.units
+
+    def launch(self) -> TrialJob | None:
+        """Ask for one trial, open its parent run and make its units (None: the study
+        stops, and ``self.stopped`` says why)."""
+        assert self.study is not None
+        asked = ask_new(self.study, self.spec)
+        if isinstance(asked, str):
+            self.stopped = asked
+            return None
+        trial, params = asked
+        spec, ctx = self.spec, self.ctx
+        agent, env = spec.configs(params)
+        if hasattr(agent, "hidden"):
+            trial.set_user_attr("hidden", list(agent.hidden))
+        run_id, run_params = open_trial_run(
+            ctx.client,
+            self.experiment.id,
+            spec,
+            trial.number,
+            self.storage_shown,
+            params,
+            agent.to_dict(),
+        )
+        trial.set_user_attr("mlflow_run_id", run_id)
+        par = spec.parallel
+        seeds = spec.seed_list
+        units = []
+        for start in range(0, len(seeds), par.seeds_per_task):
+            task = SeedTask(
+                study=spec.name,
+                preset=spec.agent.preset,
+                trial=trial.number,
+                seeds=seeds[start : start + par.seeds_per_task],
+                agent=agent.to_dict(),
+                env=env.to_dict(),
+                episodes=spec.episodes,
+                loss=spec.loss,
+                loss_last_n=spec.loss_last_n,
+                test_episodes=spec.test_episodes,
+                threads=par.threads_per_task,
+                tracking_uri=ctx.tracking_uri,
+                experiment_id=self.experiment.id,
+                parent_run_id=run_id,
+                demos=spec.demos,
+                test_env=dict(spec.test_env),
+                run_params=run_params,
+                scheme=self.experiment.scheme,
+            )
+            units.append(Unit(train_seed_batch, (task,), (trial.number,), par.threads_per_task))
+        return TrialJob(trial, run_id, units)
+
+    # --------------------------------------------------------------- record
+
+    def on_done(self, unit: Unit, outcome: Outcome) -> None:
+        (number,) = unit.trials  # a seed batch is part of one trial
+        job = self.jobs[number]
+        if outcome.error is not None:  # a task that crashed fails its trial, not the study
+            job.error = outcome.reason
+            job.results.append(SeedTaskResult())
+        else:
+            result: SeedTaskResult = outcome.value
+            job.results.append(result)
+            self.seeds_done += len(result.seed_losses) + len(result.diverged)
+        if len(job.results) == len(job.units):
+            self.complete(job)
+            del self.jobs[number]
+
+    def complete(self, job: TrialJob) -> float | None:
+        """Tell the trial's result; a trial no longer RUNNING (another driver failed it) is
+        logged and skipped, never a crash."""
+        assert self.study is not None
+        try:
+            current = self.study.get_trials(deepcopy=False)[job.trial.number].state
+            if current != TrialState.RUNNING:
+                raise UpdateFinishedTrialError(f"it is {current.name}")
+            return self._tell_result(job)
+        except UpdateFinishedTrialError as exc:
+            print(
+                f"warning: trial {job.trial.number} of study {self.spec.name!r} was finished "
+                f"elsewhere ({str(exc).splitlines()[0] if str(exc) else 'finished'}); "
+                "its result is not recorded",
+                file=sys.stderr,
+            )
+            return None
+
+    def _tell_result(self, job: TrialJob) -> float | None:
+        trial, spec, study = job.trial, self.spec, self.study
+        assert study is not None
+        seed_losses: dict[int, float] = {}
+        diverged: dict[int, int] = {}
+        for r in job.results:
+            seed_losses.update(r.seed_losses)
+            diverged.update(r.diverged)
+        trial.set_user_attr("seed_losses", {str(k): v for k, v in sorted(seed_losses.items())})
+        reason = job.error
+        if reason is None and diverged:
+            reason = "diverged: " + ", ".join(
+                f"seed {s} at episode {e}" for s, e in sorted(diverged.items())
+            )
+        if reason is not None:
+            trial.set_user_attr("fail_reason", reason)
+            frozen = tell(study, trial, state=TrialState.FAIL)
+            close_trial_run(self.ctx.client, job.run_id, spec, frozen)
+            return None
+        b = spec.bootstrap
+        loss = trial_loss(
+            [seed_losses[s] for s in spec.seed_list],
+            bootstrap_random_state(spec.sampler.seed, trial.number),
+            method=b.method,
+            n_resamples=b.n_resamples,
+            confidence=b.confidence,
+        )
+        for key, value in dataclasses.asdict(loss).items():
+            trial.set_user_attr(f"loss_{key}", value)
+        frozen = tell(study, trial, values=loss.value)
+        close_trial_run(self.ctx.client, job.run_id, spec, frozen)
+        return loss.value
+
+    # ------------------------------------------------------------- progress
+
+    def progress(self) -> Progress:
+        best = self.best_trial()
+        elapsed = max(time.perf_counter() - (self.t0 or time.perf_counter()), 1e-9)
+        return Progress(
+            "sweep",
+            self.counted(),
+            self.n_trials,
+            unit="trial",
+            details={
+                "running": str(len(self.jobs)),
+                "best": "-" if best is None or best.value is None else f"{best.value:.3f}",
+                "seeds_per_s": f"{self.seeds_done / elapsed:.2f}",
+            },
+        )
+
+    def summary(self) -> SweepSummary:
+        best = self.best_trial()
+        return SweepSummary(
+            self.spec.name,
+            self.storage_shown,
+            mask_url(self.ctx.tracking_uri),
+            self.experiment.id,
+            self.counted(),
+            None if best is None else best.value,
+            {} if best is None else dict(best.params),
+            self.stopped,
+        )
+
+
+__all__ = ["OptunaKind", "SweepSummary", "TrialJob"]
