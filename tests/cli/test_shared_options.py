@@ -68,6 +68,7 @@ def test_every_command_has_its_own_module():
         "cli.export",
         "cli.pareto",
         "cli.report",
+        "cli.reproduce",
         "cli.rollout",
         "cli.sweep",
         "cli.train",
@@ -114,6 +115,10 @@ def _added_options(path: Path) -> list[str]:
 def test_shared_options_are_added_only_by_cli_options():
     assert sorted(_added_options(CLI / "options.py")) == sorted(SHARED)
     others = {p.name: _added_options(p) for p in sorted(CLI.glob("*.py")) if p.name != "options.py"}
-    assert len([n for n, added in others.items() if added]) == 10  # the command modules
+    from cli.main import COMMANDS
+
+    # Every module that adds options is a command module, and every command module adds some.
+    command_files = {m.__name__.rsplit(".", 1)[1] + ".py" for m in COMMANDS}
+    assert {n for n, added in others.items() if added} == command_files
     shared = {n: [o for o in added if o in SHARED] for n, added in others.items()}
     assert {n: found for n, found in shared.items() if found} == {}
