@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -35,34 +35,9 @@ from lander.config import EnvConfig
 from lander.core import TERMINAL_KEYS
 from lander.demo_file import Demonstrations
 from lander.vector import PoweredDescentVectorEnv
+from lander.vocabulary import CHECKPOINT_FILE, PREVIOUS_CHECKPOINT_FILE
 
-CHECKPOINT_NAME = "checkpoint.pt"
-PREVIOUS_CHECKPOINT_NAME = "checkpoint.prev.pt"
 CHECKPOINT_FORMAT = 1
-_STATE_KEYS = frozenset(
-    {
-        "format",
-        "config",
-        "env_config",
-        "seeds",
-        "n_episodes",
-        "params",
-        "target",
-        "optimizer",
-        "memory",
-        "global_step",
-        "episode_count",
-        "active",
-        "diverged",
-        "loss_sum",
-        "updates",
-        "explore_rngs",
-        "sample_rngs",
-        "env",
-        "obs",
-        "rows",
-    }
-)
 
 
 class CheckpointError(ValueError):
@@ -303,7 +278,7 @@ class DQNTrainer:
 
     def result(self) -> TrainResult:
         return TrainResult(
-            episodes=episodes_frame(self.rows),
+            episodes=curve_frame(self.rows),
             params=[p.detach().clone() for p in self.params],
             seeds=list(self.seeds),
             config=self.config,
@@ -314,32 +289,12 @@ class DQNTrainer:
     # ------------------------------------------------------------ checkpoints
 
     def state_dict(self) -> dict[str, Any]:
-        env_state = self.env.get_state()
-        return {
-            "format": CHECKPOINT_FORMAT,
-            "config": self.config.to_dict(),
-            "env_config": self.env_config.to_dict(),
-            "seeds": self.seeds,
-            "n_episodes": self.n_episodes,
-            "params": [p.detach().clone() for p in self.params],
-            "target": self.target,
-            "optimizer": self.optimizer.state_dict(),
-            "memory": self.memory.state_dict(),
-            "global_step": self.global_step,
-            "episode_count": self.episode_count,
-            "active": self.active,
-            "diverged": [[s, e] for s, e in self.diverged.items()],
-            "loss_sum": self._loss_sum,
-            "updates": self._updates,
-            "explore_rngs": [g.bit_generator.state for g in self.explore_rngs],
-            "sample_rngs": [g.bit_generator.state for g in self.sample_rngs],
-            "env": {
-                k: (v if k == "rng_states" else torch.from_numpy(np.ascontiguousarray(v)))
-                for k, v in env_state.items()
-            },
-            "obs": torch.from_numpy(self.obs.copy()),
-            "rows": self.rows,
-        }
+        """What a checkpoint holds (:data:`CHECKPOINT_FIELDS`), tensors and plain values."""
+        state: dict[str, Any] = {"format": CHECKPOINT_FORMAT}
+        state.update({key: codec.save(getattr(self, key)) for key, codec in _INIT_FIELDS.items()})
+        for key, (attribute, codec) in CHECKPOINT_FIELDS.items():
+            state[key] = codec.save(getattr(self, attribute))
+        return state
 
     def save_checkpoint(self, directory: str | Path) -> Path:
         """Write ``directory/checkpoint.pt`` safely; the one before becomes ``checkpoint.prev.pt``.
@@ -351,7 +306,7 @@ class DQNTrainer:
         """
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        path = directory / CHECKPOINT_NAME
+        path = directory / CHECKPOINT_FILE
         fd, tmp_name = tempfile.mkstemp(prefix=".checkpoint.", suffix=".tmp", dir=directory)
         try:
             with os.fdopen(fd, "wb") as f:
@@ -359,7 +314,7 @@ class DQNTrainer:
                 f.flush()
                 os.fsync(f.fileno())
             if path.is_file():
-                os.replace(path, directory / PREVIOUS_CHECKPOINT_NAME)
+                os.replace(path, directory / PREVIOUS_CHECKPOINT_FILE)
             os.replace(tmp_name, path)
         except BaseException:
             Path(tmp_name).unlink(missing_ok=True)
@@ -381,7 +336,7 @@ class DQNTrainer:
         neither can be read.
         """
         directory = Path(directory)
-        latest, previous = directory / CHECKPOINT_NAME, directory / PREVIOUS_CHECKPOINT_NAME
+        latest, previous = directory / CHECKPOINT_FILE, directory / PREVIOUS_CHECKPOINT_FILE
         if not latest.is_file() and not previous.is_file():
             raise FileNotFoundError(f"no checkpoint at {latest}")
         problems = []
@@ -402,34 +357,94 @@ class DQNTrainer:
 
     @classmethod
     def _from_state(cls, state: dict[str, Any], demos: Demonstrations | None) -> DQNTrainer:
-        trainer = cls(
-            DQNConfig(**state["config"]),
-            EnvConfig.from_dict(state["env_config"]),
-            state["seeds"],
-            state["n_episodes"],
-            demos,
-        )
-        with torch.no_grad():
-            for p, saved in zip(trainer.params, state["params"], strict=True):
-                p.copy_(saved)
-        trainer.target = [t.clone() for t in state["target"]]
-        trainer.optimizer.load_state_dict(state["optimizer"])
-        trainer.memory.load_state_dict(state["memory"])
-        trainer.global_step = state["global_step"]
-        trainer.episode_count = list(state["episode_count"])
-        trainer.active = list(state["active"])
-        trainer.diverged = {int(s): int(e) for s, e in state["diverged"]}
-        trainer._loss_sum = list(state["loss_sum"])
-        trainer._updates = list(state["updates"])
-        for gen, rng_state in zip(trainer.explore_rngs, state["explore_rngs"], strict=True):
-            gen.bit_generator.state = rng_state
-        for gen, rng_state in zip(trainer.sample_rngs, state["sample_rngs"], strict=True):
-            gen.bit_generator.state = rng_state
-        env_state = {k: (v if k == "rng_states" else v.numpy()) for k, v in state["env"].items()}
-        trainer.env.set_state(env_state)
-        trainer.obs = state["obs"].numpy().copy()
-        trainer.rows = list(state["rows"])
+        args = {key: codec.load(None, state[key]) for key, codec in _INIT_FIELDS.items()}
+        trainer = cls(**args, demos=demos)
+        for key, (attribute, codec) in CHECKPOINT_FIELDS.items():
+            setattr(trainer, attribute, codec.load(getattr(trainer, attribute), state[key]))
         return trainer
+
+
+# ------------------------------------------------------------ checkpoint layout
+
+
+class _Codec(NamedTuple):
+    """How one attribute is stored: ``save(value) -> stored``, ``load(value, stored) ->
+    value`` (``value`` is the fresh trainer's, for state restored in place)."""
+
+    save: Callable[[Any], Any]
+    load: Callable[[Any, Any], Any]
+
+
+def _load_tensors_into(params: Params, saved: list[torch.Tensor]) -> Params:
+    # In place: the optimizer holds these tensors.
+    with torch.no_grad():
+        for p, s in zip(params, saved, strict=True):
+            p.copy_(s)
+    return params
+
+
+def _load_state_into(obj: Any, saved: dict[str, Any]) -> Any:
+    obj.load_state_dict(saved)
+    return obj
+
+
+def _load_rng_states(gens: list[np.random.Generator], saved: list[Any]) -> Any:
+    for gen, rng_state in zip(gens, saved, strict=True):
+        gen.bit_generator.state = rng_state
+    return gens
+
+
+def _save_env(env: PoweredDescentVectorEnv) -> dict[str, Any]:
+    return {
+        k: (v if k == "rng_states" else torch.from_numpy(np.ascontiguousarray(v)))
+        for k, v in env.get_state().items()
+    }
+
+
+def _load_env(env: PoweredDescentVectorEnv, saved: dict[str, Any]) -> PoweredDescentVectorEnv:
+    env.set_state({k: (v if k == "rng_states" else v.numpy()) for k, v in saved.items()})
+    return env
+
+
+_VALUE = _Codec(lambda v: v, lambda _, s: s)
+_LIST = _Codec(lambda v: v, lambda _, s: list(s))
+_STATE_DICT = _Codec(lambda obj: obj.state_dict(), _load_state_into)
+_RNGS = _Codec(lambda gens: [g.bit_generator.state for g in gens], _load_rng_states)
+
+#: The constructor's arguments in a checkpoint, by parameter name: the trainer is rebuilt
+#: from them before the rest is loaded.
+_INIT_FIELDS: dict[str, _Codec] = {
+    "config": _Codec(lambda c: c.to_dict(), lambda _, s: DQNConfig.from_dict(s)),
+    "env_config": _Codec(lambda c: c.to_dict(), lambda _, s: EnvConfig.from_dict(s)),
+    "seeds": _VALUE,
+    "n_episodes": _VALUE,
+}
+#: The rest of a checkpoint, declared once for saving and loading: key -> (attribute,
+#: codec). The keys are those of format 1; a new key needs a new CHECKPOINT_FORMAT.
+CHECKPOINT_FIELDS: dict[str, tuple[str, _Codec]] = {
+    "params": ("params", _Codec(lambda ps: [p.detach().clone() for p in ps], _load_tensors_into)),
+    "target": ("target", _Codec(lambda ts: ts, lambda _, s: [t.clone() for t in s])),
+    "optimizer": ("optimizer", _STATE_DICT),
+    "memory": ("memory", _STATE_DICT),
+    "global_step": ("global_step", _VALUE),
+    "episode_count": ("episode_count", _LIST),
+    "active": ("active", _LIST),
+    "diverged": (
+        "diverged",
+        _Codec(
+            lambda d: [[s, e] for s, e in d.items()],
+            lambda _, s: {int(seed): int(episode) for seed, episode in s},
+        ),
+    ),
+    "loss_sum": ("_loss_sum", _LIST),
+    "updates": ("_updates", _LIST),
+    "explore_rngs": ("explore_rngs", _RNGS),
+    "sample_rngs": ("sample_rngs", _RNGS),
+    "env": ("env", _Codec(_save_env, _load_env)),
+    "obs": ("obs", _Codec(lambda o: torch.from_numpy(o.copy()), lambda _, s: s.numpy().copy())),
+    "rows": ("rows", _LIST),
+}
+_STATE_KEYS = frozenset({"format", *_INIT_FIELDS, *CHECKPOINT_FIELDS})
 
 
 def _read_checkpoint(path: Path) -> dict[str, Any]:
@@ -461,7 +476,7 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
-def episodes_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+def curve_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
     """The learning curves as a DataFrame sorted by seed and episode."""
     frame = pd.DataFrame(rows)
     if frame.empty:
@@ -486,13 +501,12 @@ def train(
 
 
 __all__ = [
-    "CHECKPOINT_NAME",
-    "PREVIOUS_CHECKPOINT_NAME",
+    "CHECKPOINT_FIELDS",
     "CheckpointError",
     "DQNTrainer",
     "SeedStreams",
     "TrainResult",
-    "episodes_frame",
+    "curve_frame",
     "seed_streams",
     "train",
 ]

@@ -10,41 +10,40 @@ transitions from its agent/demonstration memory and k_random from a random-polic
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
 import torch
 
+from agents.config import AgentConfig
 from agents.eqlm import UpdateReport, eqlm_update, init_regularised, init_thesis
 from agents.evaluate import finish_by_guidance
 from agents.qnet import Params, forward
 from lander.config import EnvConfig
+from lander.configmodel import Count, Fraction, NonNegativeInt, Positive
 from lander.core import TERMINAL_KEYS
 from lander.vector import PoweredDescentVectorEnv
+from lander.vocabulary import SCHEME, derive_seed
 
 
-@dataclass(frozen=True)
-class EQLMConfig:
-    n_step: int = 4
+class EQLMConfig(AgentConfig):
+    """Hyperparameters of an EQLM agent (Algorithm 3)."""
+
+    config_label = "EQLM"
+
+    n_step: Count = 4
     """Environment steps between updates."""
-    k_agent: int = 18
+    k_agent: NonNegativeInt = 18
     """Transitions per update from the agent/demonstration memory."""
-    k_random: int = 18
+    k_random: NonNegativeInt = 18
     """Transitions per update from the random-policy memory."""
-    gamma: float = 0.926
-    init: str = "regularised"
+    gamma: Fraction = 0.926
+    init: Literal["regularised", "thesis"] = "regularised"
     """``regularised`` (Eq. 2.32) or ``thesis`` (Eq. 6.5)."""
-    gamma_bar: float = 1e-3
-    n_init: int = 1000
+    gamma_bar: Positive = 1e-3
+    n_init: Count = 1000
     """Transitions per source (pretrained, random, demonstration) in the init batch."""
-
-    def __post_init__(self) -> None:
-        if self.init not in ("regularised", "thesis"):
-            raise ValueError(f"init = {self.init!r}; allowed: 'regularised', 'thesis'")
-        for name in ("n_step", "n_init"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} = {getattr(self, name)}; allowed: an integer >= 1")
 
 
 @dataclass
@@ -217,11 +216,14 @@ def run_online(
     env_seeds: list[int],
     learn: bool = True,
     terminal_descent: bool = False,
+    scheme: int = SCHEME,
 ) -> pd.DataFrame:
     """Each agent flies ``n_episodes`` greedy episodes, updating online if ``learn``.
 
     With ``terminal_descent`` (the env needs ``handover_altitude_m``) the optimiser flies
-    the last metres of every episode that reaches the hand-over altitude (§6.3.3).
+    the last metres of every episode that reaches the hand-over altitude (§6.3.3), its
+    disturbances drawn with :func:`landing_seed` under ``scheme`` (a stored study's
+    scheme, ``lander.vocabulary.stored_scheme``; new studies: the current one).
 
     Returns one row per agent and episode with the terminal statistics.
     """
@@ -251,11 +253,26 @@ def run_online(
                 if terminal_descent and not row["truncated"] and info["position"][i, 2] > 0:
                     row.update(
                         finish_by_guidance(
-                            info, i, env_config, env_seeds[i] * 100_003 + int(done_count[i]), row
+                            info,
+                            i,
+                            env_config,
+                            landing_seed(env_seeds[i], int(done_count[i]), scheme),
+                            row,
                         )
                     )
                 rows.append({"agent": i, "episode": int(done_count[i]), **row})
     return pd.DataFrame(rows).sort_values(["agent", "episode"]).reset_index(drop=True)
+
+
+def landing_seed(env_seed: int, episode: int, scheme: int = SCHEME) -> int:
+    """The seed of the optimiser's landing in episode ``episode`` of an online agent.
+
+    Scheme 1 (studies stored before seeds were derived) used ``env_seed * 100_003 +
+    episode``; later schemes derive it through ``SeedSequence``.
+    """
+    if scheme == 1:
+        return env_seed * 100_003 + episode
+    return derive_seed("online-landing", env_seed, episode)
 
 
 def agent_test_tables(frame: pd.DataFrame) -> dict[int, pd.DataFrame]:
@@ -271,6 +288,7 @@ __all__ = [
     "Memory",
     "agent_test_tables",
     "features",
+    "landing_seed",
     "random_memory",
     "run_online",
     "split_network",

@@ -1,24 +1,46 @@
 """One registry of agent kinds: a new agent is added here and works everywhere.
 
 ``lander train``, the study engine's workers and the spec validation look agents up by
-preset name; each kind knows its presets, how to build its config, which action space it
-needs, and how to train seeds and hand back greedy policies.
+preset name and talk to the :class:`AgentKind` contract only: its config type and presets,
+its action space, its default search space (data, as in a spec's ``[search_space]``), how
+it trains seeds and hands back greedy policies, how its policies are tested, how its
+weights are saved and read back, and what it can do (demonstrations, resumable
+checkpoints, layer-size parameters). Nothing outside this module asks which kind it has.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
+import torch
 
-from agents.config import PRESETS, AgentConfigError, DQNConfig
-from agents.sb3_agents import PPO_PRESETS, PPOConfig, SB3DQNConfig, sample_ppo_params, train_sb3
+from agents.config import DQN_SEARCH_SPACE, PRESETS, AgentConfig, AgentConfigError, DQNConfig
+from agents.dqn import DQNTrainer
+from agents.evaluate import evaluate, greedy_policy
+from agents.qnet import select
+from agents.sb3_agents import (
+    PPO_PRESETS,
+    PPO_SEARCH_SPACE,
+    SB3_DQN_SEARCH_SPACE,
+    PPOConfig,
+    SB3DQNConfig,
+    train_sb3,
+)
+from agents.search_space import ParamSpec, suggest
 from lander.config import EnvConfig
 from lander.demo_file import Demonstrations
+from lander.vocabulary import (
+    CHECKPOINT_FILE,
+    LEGACY_NETWORK_FILES,
+    PREVIOUS_CHECKPOINT_FILE,
+    network_file,
+)
 
 DISCRETE_ID = "lander/PoweredDescent-v0"
 CONTINUOUS_ID = "lander/PoweredDescentContinuous-v0"
@@ -37,41 +59,102 @@ class TrainOutput:
     """Per seed, tensors to save as the seed's network artifact."""
 
 
+class ResumableTrainer(Protocol):
+    """A training run that stops and resumes from checkpoints in a folder."""
+
+    config: Any
+    env_config: EnvConfig
+    seeds: list[int]
+    n_episodes: int
+    rows: list[dict[str, Any]]
+
+    def run(
+        self,
+        max_steps: int | None = None,
+        checkpoint_dir: str | Path | None = None,
+        checkpoint_every_steps: int = 50_000,
+        progress: Callable[[Any, float], None] | None = None,
+    ) -> bool: ...
+
+
+@dataclass(frozen=True)
+class Checkpoints:
+    """The capability to train resumably: how to start, resume and finish a run."""
+
+    start: Callable[..., ResumableTrainer]
+    """(config, env, seeds, episodes, demos) -> a :class:`ResumableTrainer`."""
+    resume: Callable[..., ResumableTrainer]
+    """(folder, demos, report) -> the trainer stored in the folder."""
+    output: Callable[[Any], TrainOutput]
+    """A finished trainer's :class:`TrainOutput`."""
+    files: tuple[str, ...] = (CHECKPOINT_FILE, PREVIOUS_CHECKPOINT_FILE)
+    """The file names a run folder's checkpoints have."""
+
+
 @dataclass(frozen=True)
 class AgentKind:
+    """The contract of an agent kind (see the module docstring)."""
+
     name: str
     continuous: bool
-    presets: Mapping[str, Any]
-    config_type: type
+    """Continuous actions (the continuous env) or discrete ones."""
+    presets: Mapping[str, AgentConfig]
+    config_type: type[AgentConfig]
     train: Callable[..., TrainOutput]
-    search_spaces: Mapping[str, Callable[[Any], dict[str, Any]]] = field(default_factory=dict)
+    """(config, env, seeds, episodes, demos=None) -> :class:`TrainOutput`."""
+    search_space: Mapping[str, ParamSpec]
+    """The default search space, in the form of a spec's ``[search_space]``."""
+    search_space_name: str
+    """The name a spec's ``search_space_fn`` gives the default space (stored specs)."""
+    accepts_demos: bool = False
+    """Trains with a demonstration file (``k_demo``, ``batch_total``)."""
+    layers: str | None = None
+    """The config field that ``hidden_<n>`` parameters address (None: no such parameters)."""
+    checkpoints: Checkpoints | None = None
+    """Resumable training (``lander train --resume``); None: a run is rerun instead."""
 
     @property
     def env_id(self) -> str:
         return CONTINUOUS_ID if self.continuous else DISCRETE_ID
+
+    @property
+    def search_spaces(self) -> dict[str, Callable[[Any], dict[str, Any]]]:
+        """The default space as a define-by-run function, by its ``search_space_fn`` name
+        (the form studies.engine's ``suggest`` calls)."""
+        return {self.search_space_name: functools.partial(suggest, space=self.search_space)}
 
     def make_config(self, preset: str, overrides: Mapping[str, Any] | None = None) -> Any:
         base = self.presets[preset]
         return base.replace(**dict(overrides or {})) if overrides else base
 
     def config_from_dict(self, data: Mapping[str, Any]) -> Any:
-        return self.config_type(**dict(data))
+        """A config from ``to_dict`` output (a Ray task, a stored run.json)."""
+        return self.config_type.from_dict(data)
+
+    def evaluate(
+        self, policy: Policy, n_episodes: int, env: EnvConfig, seed: int
+    ) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """Greedy test episodes of ``policy`` in this kind's action space (table, frame)."""
+        return evaluate(policy, n_episodes, config=env, seed=seed, continuous=self.continuous)
+
+    def save_weights(self, output: TrainOutput, out: Path) -> None:
+        """Every seed's network as ``out/network_seed<k>.pt``."""
+        out.mkdir(parents=True, exist_ok=True)
+        for seed, weights in zip(output.seeds, output.weights, strict=True):
+            torch.save(weights, out / network_file(seed))
+
+    def load_weights(self, folder: Path, seed: int) -> dict[str, Any]:
+        """A seed's saved network from ``folder``, under its current or an older name."""
+        names = [network_file(seed), *(n.format(seed=seed) for n in LEGACY_NETWORK_FILES)]
+        for name in names:
+            if (folder / name).is_file():
+                return dict(torch.load(folder / name, weights_only=True))
+        raise FileNotFoundError(f"{folder}: no network of seed {seed} (looked for {names})")
 
 
-def _train_dqn(
-    config: DQNConfig,
-    env: EnvConfig,
-    seeds: Sequence[int],
-    episodes: int,
-    demos: Demonstrations | None = None,
-) -> TrainOutput:
-    from agents.dqn import DQNTrainer
-    from agents.evaluate import greedy_policy
-    from agents.qnet import select
-
-    trainer = DQNTrainer(config, env, seeds, episodes, demos)
-    trainer.run()
+def _dqn_output(trainer: DQNTrainer) -> TrainOutput:
     result = trainer.result()
+    seeds = result.seeds
     return TrainOutput(
         result.episodes,
         [greedy_policy(result.params, i) for i in range(len(seeds))],
@@ -84,7 +167,19 @@ def _train_dqn(
     )
 
 
-def _sb3_trainer(kind: str) -> Callable[..., TrainOutput]:
+def _train_dqn(
+    config: DQNConfig,
+    env: EnvConfig,
+    seeds: Sequence[int],
+    episodes: int,
+    demos: Demonstrations | None = None,
+) -> TrainOutput:
+    trainer = DQNTrainer(config, env, seeds, episodes, demos)
+    trainer.run()
+    return _dqn_output(trainer)
+
+
+def _sb3_trainer(algorithm: str, kind: str) -> Callable[..., TrainOutput]:
     def train(
         config: Any,
         env: EnvConfig,
@@ -94,7 +189,7 @@ def _sb3_trainer(kind: str) -> Callable[..., TrainOutput]:
     ) -> TrainOutput:
         if demos is not None:
             raise AgentConfigError(f"the {kind} agent does not use demonstrations")
-        result = train_sb3(kind, config, env, seeds, episodes)
+        result = train_sb3(algorithm, config, env, seeds, episodes)
         return TrainOutput(
             result.episodes,
             [result.policy(i) for i in range(len(seeds))],
@@ -109,17 +204,35 @@ def _sb3_trainer(kind: str) -> Callable[..., TrainOutput]:
 
 
 AGENTS: dict[str, AgentKind] = {
-    "dqn": AgentKind("dqn", False, PRESETS, DQNConfig, _train_dqn),
+    "dqn": AgentKind(
+        "dqn",
+        continuous=False,
+        presets=PRESETS,
+        config_type=DQNConfig,
+        train=_train_dqn,
+        search_space=DQN_SEARCH_SPACE,
+        search_space_name="sample_dqn_params",
+        accepts_demos=True,
+        layers="hidden",
+        checkpoints=Checkpoints(DQNTrainer, DQNTrainer.load_checkpoint, _dqn_output),
+    ),
     "ppo": AgentKind(
         "ppo",
-        True,
-        PPO_PRESETS,
-        PPOConfig,
-        _sb3_trainer("ppo"),
-        {"sample_ppo_params": sample_ppo_params},
+        continuous=True,
+        presets=PPO_PRESETS,
+        config_type=PPOConfig,
+        train=_sb3_trainer("ppo", "ppo"),
+        search_space=PPO_SEARCH_SPACE,
+        search_space_name="sample_ppo_params",
     ),
     "sb3-dqn": AgentKind(
-        "sb3-dqn", False, {"sb3-dqn": SB3DQNConfig()}, SB3DQNConfig, _sb3_trainer("dqn")
+        "sb3-dqn",
+        continuous=False,
+        presets={"sb3-dqn": SB3DQNConfig()},
+        config_type=SB3DQNConfig,
+        train=_sb3_trainer("dqn", "sb3-dqn"),
+        search_space=SB3_DQN_SEARCH_SPACE,
+        search_space_name="sample_sb3_dqn_params",
     ),
 }
 
@@ -144,22 +257,15 @@ def check_env_id(preset: str, env_id: str | None) -> str:
     return kind.env_id
 
 
-def save_weights(output: TrainOutput, out: Path) -> None:
-    import torch
-
-    out.mkdir(parents=True, exist_ok=True)
-    for seed, weights in zip(output.seeds, output.weights, strict=True):
-        torch.save(weights, out / f"network_seed{seed}.pt")
-
-
 __all__ = [
     "AGENTS",
     "CONTINUOUS_ID",
     "DISCRETE_ID",
     "AgentKind",
+    "Checkpoints",
+    "ResumableTrainer",
     "TrainOutput",
     "all_presets",
     "check_env_id",
     "kind_of",
-    "save_weights",
 ]

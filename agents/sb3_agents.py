@@ -9,108 +9,81 @@ the shared learning-curve format and stops training after the last episode.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import pandas as pd
 import torch
+from pydantic import Field, model_validator
 
-from agents.config import AgentConfigError, check_field_types, replace_fields
+from agents.config import AgentConfig, AgentConfigError
+from agents.search_space import ParamSpec
 from lander.config import EnvConfig
+from lander.configmodel import (
+    Allowed,
+    Count,
+    Fraction,
+    LayerSizes,
+    Number,
+    Positive,
+    require,
+)
 from lander.core import TERMINAL_KEYS
 from lander.env import PoweredDescentEnv
 
 
-@dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(AgentConfig):
     """SB3 PPO hyperparameters (names as in SB3), validated on construction."""
 
-    learning_rate: float = 3e-4
-    n_steps: int = 2048
-    batch_size: int = 64
-    n_epochs: int = 10
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    net_arch: tuple[int, ...] = (64, 64)
-    activation: str = "tanh"
-    log_std_init: float = 0.0
-    n_envs: int = 1
+    config_label = "PPO"
+
+    learning_rate: Positive = 3e-4
+    n_steps: Annotated[int, Field(gt=1), Allowed("an integer > 1")] = 2048
+    batch_size: Annotated[int, Field(gt=1), Allowed("an integer in (1, n_steps]")] = 64
+    n_epochs: Count = 10
+    gamma: Annotated[float, Field(gt=0, le=1), Allowed("a number in (0, 1]")] = 0.99
+    gae_lambda: Fraction = 0.95
+    clip_range: Annotated[float, Field(gt=0), Allowed("a number > 0")] = 0.2
+    ent_coef: Annotated[float, Field(ge=0), Allowed("a number >= 0")] = 0.0
+    vf_coef: Annotated[float, Field(ge=0), Allowed("a number >= 0")] = 0.5
+    max_grad_norm: Annotated[float, Field(gt=0), Allowed("a number > 0")] = 0.5
+    net_arch: LayerSizes = (64, 64)
+    activation: Literal["tanh", "relu"] = "tanh"
+    log_std_init: Number = 0.0
+    n_envs: Count = 1
     """Environments per seed."""
-    vec_env: str = "lander"
+    vec_env: Literal["sb3", "lander"] = "lander"
     """``lander`` (default): our numpy vector env behind SB3's VecEnv
     (``agents.sb3_vec.LanderVecEnv``), 1.2x SB3's DummyVecEnv for PPO here
     (benchmarks/ppo_vec_env.py); ``sb3``: SB3's DummyVecEnv of single envs."""
 
-    def __post_init__(self) -> None:
-        check_field_types(self)
-        object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
-        checks = [
-            ("learning_rate", self.learning_rate > 0 and math.isfinite(self.learning_rate), "> 0"),
-            ("n_steps", self.n_steps > 1, "an integer > 1"),
-            (
-                "batch_size",
-                1 < self.batch_size <= self.n_steps,
-                f"in (1, n_steps = {self.n_steps}]",
-            ),
-            ("n_epochs", self.n_epochs >= 1, "an integer >= 1"),
-            ("gamma", 0 < self.gamma <= 1, "in (0, 1]"),
-            ("gae_lambda", 0 <= self.gae_lambda <= 1, "in [0, 1]"),
-            ("clip_range", self.clip_range > 0, "> 0"),
-            ("ent_coef", self.ent_coef >= 0, ">= 0"),
-            ("vf_coef", self.vf_coef >= 0, ">= 0"),
-            ("max_grad_norm", self.max_grad_norm > 0, "> 0"),
-            ("net_arch", len(self.net_arch) >= 1 and min(self.net_arch) > 0, "sizes > 0"),
-            ("activation", self.activation in ("tanh", "relu"), "'tanh' or 'relu'"),
-            ("n_envs", self.n_envs >= 1, "an integer >= 1"),
-            ("vec_env", self.vec_env in ("sb3", "lander"), "'sb3' or 'lander'"),
-        ]
-        for name, ok, allowed in checks:
-            if not ok:
-                raise AgentConfigError(
-                    f"{name} = {getattr(self, name)!r} is invalid; allowed: {allowed}"
-                )
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    def replace(self, **overrides: Any) -> PPOConfig:
-        return replace_fields(self, "PPO", overrides)
+    @model_validator(mode="after")
+    def _consistent(self) -> PPOConfig:
+        require(
+            self.batch_size <= self.n_steps,
+            "batch_size",
+            self.batch_size,
+            f"an integer in (1, n_steps = {self.n_steps}]",
+        )
+        return self
 
 
-@dataclass(frozen=True)
-class SB3DQNConfig:
+class SB3DQNConfig(AgentConfig):
     """SB3 DQN with the thesis's hyperparameters mapped onto SB3's (see README)."""
 
-    hidden: tuple[int, ...] = (150, 65, 165)
-    lr: float = 2.08e-5
+    config_label = "SB3 DQN"
+
+    hidden: LayerSizes = (150, 65, 165)
+    lr: Positive = 2.08e-5
     target_sync_steps: int = 65
     eps_start: float = 0.269
-    eps_fraction: float = 0.5
+    eps_fraction: Annotated[float, Field(gt=0, le=1), Allowed("a number in (0, 1]")] = 0.5
     """SB3 decays epsilon over a fraction of the timestep budget, not over episodes."""
-    gamma: float = 0.926
-    batch_size: int = 104
+    gamma: Annotated[float, Field(gt=0, le=1), Allowed("a number in (0, 1]")] = 0.926
+    batch_size: Count = 104
     replay_capacity: int = 100_000
-
-    def __post_init__(self) -> None:
-        check_field_types(self)
-        object.__setattr__(self, "hidden", tuple(int(n) for n in self.hidden))
-        if not (
-            self.lr > 0
-            and self.batch_size > 0
-            and 0 < self.gamma <= 1
-            and 0 < self.eps_fraction <= 1
-            and min(self.hidden) > 0
-        ):
-            raise AgentConfigError(f"invalid SB3 DQN hyperparameters: {self}")
 
     @classmethod
     def from_dqn(cls, c: Any, eps_fraction: float = 0.5) -> SB3DQNConfig:
@@ -125,12 +98,6 @@ class SB3DQNConfig:
             batch_size=c.batch_size,
             replay_capacity=c.replay_capacity,
         )
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    def replace(self, **overrides: Any) -> SB3DQNConfig:
-        return replace_fields(self, "SB3 DQN", overrides)
 
 
 PPO_PRESETS: dict[str, PPOConfig] = {
@@ -194,40 +161,42 @@ def episode_callback(recorder: EpisodeRecorder) -> Any:
     return _Stop()
 
 
-def make_model(kind: str, config: Any, env_config: EnvConfig, seed: int) -> Any:
-    """A seeded SB3 model on our env.
+def ppo_model(config: PPOConfig, env_config: EnvConfig, seed: int) -> Any:
+    """A seeded SB3 PPO on ``config.n_envs`` continuous environments: our numpy vector env
+    behind SB3's VecEnv (:class:`agents.sb3_vec.LanderVecEnv`) by default, SB3's
+    DummyVecEnv with ``vec_env = "sb3"``."""
+    from stable_baselines3 import PPO
 
-    PPO trains on ``config.n_envs`` continuous environments: our numpy vector env behind
-    SB3's VecEnv (:class:`agents.sb3_vec.LanderVecEnv`) by default, SB3's DummyVecEnv with
-    ``vec_env = "sb3"``. SB3's DQN trains on one discrete env.
-    """
-    from stable_baselines3 import DQN, PPO
+    c = config
+    act = torch.nn.Tanh if c.activation == "tanh" else torch.nn.ReLU
+    return PPO(
+        "MlpPolicy",
+        _vec_env(c, env_config, seed),
+        learning_rate=c.learning_rate,
+        n_steps=c.n_steps,
+        batch_size=c.batch_size,
+        n_epochs=c.n_epochs,
+        gamma=c.gamma,
+        gae_lambda=c.gae_lambda,
+        clip_range=c.clip_range,
+        ent_coef=c.ent_coef,
+        vf_coef=c.vf_coef,
+        max_grad_norm=c.max_grad_norm,
+        seed=seed,
+        device="cpu",
+        policy_kwargs={
+            "net_arch": list(c.net_arch),
+            "activation_fn": act,
+            "log_std_init": c.log_std_init,
+        },
+        verbose=0,
+    )
 
-    if kind == "ppo":
-        c = config
-        act = torch.nn.Tanh if c.activation == "tanh" else torch.nn.ReLU
-        return PPO(
-            "MlpPolicy",
-            _vec_env(c, env_config, seed),
-            learning_rate=c.learning_rate,
-            n_steps=c.n_steps,
-            batch_size=c.batch_size,
-            n_epochs=c.n_epochs,
-            gamma=c.gamma,
-            gae_lambda=c.gae_lambda,
-            clip_range=c.clip_range,
-            ent_coef=c.ent_coef,
-            vf_coef=c.vf_coef,
-            max_grad_norm=c.max_grad_norm,
-            seed=seed,
-            device="cpu",
-            policy_kwargs={
-                "net_arch": list(c.net_arch),
-                "activation_fn": act,
-                "log_std_init": c.log_std_init,
-            },
-            verbose=0,
-        )
+
+def dqn_model(config: SB3DQNConfig, env_config: EnvConfig, seed: int) -> Any:
+    """A seeded SB3 DQN on one discrete env."""
+    from stable_baselines3 import DQN
+
     c = config
     env = PoweredDescentEnv(config=env_config, continuous=False)
     env.reset(seed=seed)
@@ -258,19 +227,36 @@ def make_model(kind: str, config: Any, env_config: EnvConfig, seed: int) -> Any:
     )
 
 
+#: SB3's algorithms by their SB3 names, with the model each builds on our env.
+SB3_ALGORITHMS: dict[str, Callable[[Any, EnvConfig, int], Any]] = {
+    "ppo": ppo_model,
+    "dqn": dqn_model,
+}
+
+
+def make_model(algorithm: str, config: Any, env_config: EnvConfig, seed: int) -> Any:
+    """A seeded SB3 model of ``algorithm`` (a key of :data:`SB3_ALGORITHMS`) on our env."""
+    if algorithm not in SB3_ALGORITHMS:
+        raise AgentConfigError(
+            f"SB3 algorithm {algorithm!r} is unknown; allowed: {sorted(SB3_ALGORITHMS)}"
+        )
+    return SB3_ALGORITHMS[algorithm](config, env_config, seed)
+
+
 def _vec_env(c: PPOConfig, env_config: EnvConfig, seed: int) -> Any:
-    seeds = [seed * 1000 + i for i in range(c.n_envs)]
+    # The model reseeds its VecEnv with seed + i on construction (SB3's set_random_seed ->
+    # VecEnv.seed), whatever the env was built with; building it with those seeds already
+    # says so instead of deriving seeds that never take effect.
+    seeds = [seed + i for i in range(c.n_envs)]
     if c.vec_env == "lander":
         from agents.sb3_vec import LanderVecEnv
 
         return LanderVecEnv(env_config, seeds)
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    vec = DummyVecEnv(
+    return DummyVecEnv(
         [lambda: PoweredDescentEnv(config=env_config, continuous=True) for _ in seeds]
     )
-    vec.seed(seeds[0])
-    return vec
 
 
 @dataclass
@@ -291,61 +277,79 @@ class SB3Result:
 
 
 def train_sb3(
-    kind: str,
+    algorithm: str,
     config: Any,
     env_config: EnvConfig,
     seeds: Sequence[int],
     n_episodes: int,
     max_steps_per_episode: int | None = None,
-    out: Path | None = None,
 ) -> SB3Result:
-    """Train one SB3 model per seed for ``n_episodes`` episodes each."""
+    """Train one SB3 model of ``algorithm`` per seed for ``n_episodes`` episodes each."""
     rows: list[dict[str, Any]] = []
     models = []
     for seed in seeds:
         torch.manual_seed(seed)
-        model = make_model(kind, config, env_config, int(seed))
+        model = make_model(algorithm, config, env_config, int(seed))
         recorder = EpisodeRecorder(int(seed), n_episodes)
         budget = n_episodes * (max_steps_per_episode or env_config.max_steps)
         model.learn(total_timesteps=budget, callback=episode_callback(recorder))
         rows.extend(recorder.rows[:n_episodes])
         models.append(model)
-        if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
-            torch.save(model.policy.state_dict(), out / f"policy_seed{seed}.pt")
     frame = pd.DataFrame(rows).sort_values(["seed", "episode"]).reset_index(drop=True)
     return SB3Result(frame, models, [int(s) for s in seeds])
 
 
-def sample_ppo_params(trial: Any) -> dict[str, Any]:
-    """A define-by-run PPO search space in the style of rl-baselines3-zoo."""
-    batch_size = trial.suggest_categorical("batch_size", [32, 64, 128, 256])
-    n_steps = trial.suggest_categorical("n_steps", [256, 512, 1024, 2048])
-    gamma = 1 - trial.suggest_float("one_minus_gamma", 1e-3, 0.1, log=True)
-    trial.set_user_attr("gamma", gamma)
-    return {
-        "batch_size": min(batch_size, n_steps),
-        "n_steps": n_steps,
-        "gamma": gamma,
-        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 1e-3, log=True),
-        "ent_coef": trial.suggest_float("ent_coef", 1e-8, 0.1, log=True),
-        "clip_range": trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
-        "n_epochs": trial.suggest_categorical("n_epochs", [5, 10, 20]),
-        "gae_lambda": trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98]),
-        "net_arch": {"small": (64, 64), "medium": (256, 256)}[
-            trial.suggest_categorical("net_arch", ["small", "medium"])
-        ],
-    }
+#: PPO's default search space (rl-baselines3-zoo's ``sample_ppo_params``, as data): gamma
+#: is searched as 1 - gamma on a log scale and recorded as the ``gamma`` user attribute,
+#: batch_size is capped at n_steps, net_arch is a labelled choice.
+PPO_SEARCH_SPACE: dict[str, ParamSpec] = {
+    "batch_size": ParamSpec(type="categorical", choices=[32, 64, 128, 256], at_most="n_steps"),
+    "n_steps": ParamSpec(type="categorical", choices=[256, 512, 1024, 2048]),
+    "one_minus_gamma": ParamSpec(
+        type="float",
+        low=1e-3,
+        high=0.1,
+        log=True,
+        param="gamma",
+        transform="one_minus",
+        record=True,
+    ),
+    "learning_rate": ParamSpec(type="float", low=1e-5, high=1e-3, log=True),
+    "ent_coef": ParamSpec(type="float", low=1e-8, high=0.1, log=True),
+    "clip_range": ParamSpec(type="categorical", choices=[0.1, 0.2, 0.3]),
+    "n_epochs": ParamSpec(type="categorical", choices=[5, 10, 20]),
+    "gae_lambda": ParamSpec(type="categorical", choices=[0.9, 0.95, 0.98]),
+    "net_arch": ParamSpec(
+        type="categorical",
+        choices=["small", "medium"],
+        values={"small": (64, 64), "medium": (256, 256)},
+    ),
+}
+
+#: SB3 DQN's default search space: the thesis's DQN ranges (chapter 4) of the fields SB3's
+#: DQN shares with ours, and SB3's own exploration fraction.
+SB3_DQN_SEARCH_SPACE: dict[str, ParamSpec] = {
+    "lr": ParamSpec(type="float", low=5e-6, high=1e-4, log=True),
+    "target_sync_steps": ParamSpec(type="int", low=40, high=100, step=5),
+    "eps_start": ParamSpec(type="float", low=0.1, high=0.9),
+    "eps_fraction": ParamSpec(type="float", low=0.1, high=0.9),
+    "gamma": ParamSpec(type="float", low=0.9, high=0.99),
+    "batch_size": ParamSpec(type="int", low=32, high=128),
+}
 
 
 __all__ = [
     "PPO_PRESETS",
+    "PPO_SEARCH_SPACE",
+    "SB3_ALGORITHMS",
+    "SB3_DQN_SEARCH_SPACE",
     "EpisodeRecorder",
     "PPOConfig",
     "SB3DQNConfig",
     "SB3Result",
+    "dqn_model",
     "episode_callback",
     "make_model",
-    "sample_ppo_params",
+    "ppo_model",
     "train_sb3",
 ]

@@ -1,4 +1,4 @@
-"""``lander train``: train K seeds of a named DQN preset, test them, write the outputs.
+"""``lander train``: train K seeds of a named agent preset, test them, write the outputs.
 
 Outputs in ``--out DIR``: ``episodes.parquet`` (one row per seed and episode),
 ``checkpoint.pt`` and the one before it, ``checkpoint.prev.pt`` (DQN; resumable with
@@ -28,14 +28,21 @@ import torch
 from tqdm import tqdm
 
 from agents.config import PRESET_ENVIRONMENTS, AgentConfigError
-from agents.dqn import CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, DQNTrainer
-from agents.evaluate import evaluate, greedy_policy
-from agents.registry import all_presets, check_env_id, kind_of, save_weights
+from agents.registry import (
+    AgentKind,
+    Checkpoints,
+    ResumableTrainer,
+    TrainOutput,
+    all_presets,
+    check_env_id,
+    kind_of,
+)
 from cli import options
 from cli.args import existing_file, nonnegative_int, output_dir, positive_int
 from lander.config import SCENARIOS, EnvConfig, make_config
 from lander.demo_file import load_demonstrations
 from lander.stats import terminal_table_markdown
+from lander.vocabulary import CHECKPOINT_FILE, CURVE_FILE, PREVIOUS_CHECKPOINT_FILE, TEST_FILE
 
 LOCK_NAME = ".lock"
 
@@ -174,47 +181,53 @@ def run(args: argparse.Namespace) -> int:
     agent, env_config = build_configs(args)
     kind = kind_of(args.preset)
     seeds = parse_seeds(args.seeds)
-    if args.demos is not None and kind.name != "dqn":
+    if args.demos is not None and not kind.accepts_demos:
         raise ValueError(f"--demos: the {kind.name} agent does not use demonstrations")
     demos = load_demonstrations(args.demos) if args.demos is not None else None
     if demos is not None:
         demos.check_compatible(env_config)
     out: Path = args.out
-    _check_out(args, kind.name, out)  # before anything is created
+    _check_out(args, kind, out)  # before anything is created
     out.mkdir(parents=True, exist_ok=True)
     with lock_folder(out):
-        _check_out(args, kind.name, out)  # again, now that no other run can write here
+        _check_out(args, kind, out)  # again, now that no other run can write here
         torch.set_num_threads(args.threads)
-        if kind.name == "dqn":
-            episodes, policies, diverged = _train_dqn(args, agent, env_config, seeds, demos, out)
+        if kind.checkpoints is not None:
+            output = _train_resumable(args, kind.checkpoints, agent, env_config, seeds, demos)
         else:
             output = kind.train(agent, env_config, seeds, args.episodes, demos)
-            save_weights(output, out)
-            episodes, policies, diverged = output.episodes, output.policies, output.diverged
+            kind.save_weights(output, out)
+        diverged = output.diverged
         _write_run_json(args, agent, env_config, seeds, out)
-        episodes.to_parquet(out / "episodes.parquet", index=False)
+        output.episodes.to_parquet(out / CURVE_FILE, index=False)
         summary = {"diverged": {str(k): v for k, v in diverged.items()}}
         if diverged:
             print(f"diverged seeds (seed: episode): {diverged}")
         if args.test_episodes > 0:
-            _write_test_tables(args, env_config, seeds, policies, diverged, kind.continuous, out)
+            _write_test_tables(args, kind, env_config, seeds, output.policies, diverged, out)
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(f"outputs in {out}")
     return 0
 
 
-def _check_out(args: argparse.Namespace, kind: str, out: Path) -> None:
+def _check_out(args: argparse.Namespace, kind: AgentKind, out: Path) -> None:
     """Refuse an --out that holds another run, or a --resume with nothing to resume."""
-    has_checkpoint = any((out / n).is_file() for n in (CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME))
-    if kind != "dqn":
+    files = (
+        kind.checkpoints.files
+        if kind.checkpoints is not None
+        else (CHECKPOINT_FILE, PREVIOUS_CHECKPOINT_FILE)
+    )
+    has_checkpoint = any((out / n).is_file() for n in files)
+    has_run = has_checkpoint or (out / CURVE_FILE).exists()
+    if kind.checkpoints is None:
         if args.resume:
-            raise ValueError(f"--resume: {kind} runs (SB3) cannot be resumed; rerun them")
-        if has_checkpoint or (out / "episodes.parquet").exists():
+            raise ValueError(f"--resume: {kind.name} runs cannot be resumed; rerun them")
+        if has_run:
             raise ValueError(f"--out {out} already holds a run; pick another --out")
         return
     if args.resume and not has_checkpoint:
-        raise ValueError(f"--resume: {out} holds no checkpoint ({CHECKPOINT_NAME}) to resume")
-    if not args.resume and (has_checkpoint or (out / "episodes.parquet").exists()):
+        raise ValueError(f"--resume: {out} holds no checkpoint ({files[0]}) to resume")
+    if not args.resume and has_run:
         raise ValueError(
             f"--out {out} already holds a run; pass --resume to continue it or pick another --out"
         )
@@ -257,25 +270,27 @@ def _write_run_json(
     (out / "run.json").write_text(json.dumps(data, indent=2))
 
 
-def _train_dqn(
+def _train_resumable(
     args: argparse.Namespace,
+    checkpoints: Checkpoints,
     agent: Any,
     env_config: EnvConfig,
     seeds: list[int],
     demos: Any,
-    out: Path,
-) -> tuple[pd.DataFrame, list[Any], dict[int, int]]:
+) -> TrainOutput:
+    """Train with checkpoints in --out (resuming the one there with --resume)."""
+    out: Path = args.out
     if args.resume:
-        trainer = DQNTrainer.load_checkpoint(out, demos, report=_say)
+        trainer = checkpoints.resume(out, demos, _say)
         _check_same_run(trainer, agent, env_config, seeds, args.episodes)
     else:
-        trainer = DQNTrainer(agent, env_config, seeds, args.episodes, demos)
+        trainer = checkpoints.start(agent, env_config, seeds, args.episodes, demos)
     total = args.episodes * len(seeds)
     bar = tqdm(
         total=total, initial=len(trainer.rows), unit="ep", desc="training", dynamic_ncols=True
     )
 
-    def progress(t: DQNTrainer, steps_per_s: float) -> None:
+    def progress(t: ResumableTrainer, steps_per_s: float) -> None:
         bar.update(len(t.rows) - bar.n)
         recent = [r["return"] for r in t.rows[-50 * len(seeds) :]]
         mean = sum(recent) / len(recent) if recent else float("nan")
@@ -284,9 +299,7 @@ def _train_dqn(
     trainer.run(checkpoint_dir=out, checkpoint_every_steps=args.checkpoint_every, progress=progress)
     bar.update(len(trainer.rows) - bar.n)
     bar.close()
-    result = trainer.result()
-    policies = [greedy_policy(result.params, i) for i in range(len(seeds))]
-    return result.episodes, policies, result.diverged
+    return checkpoints.output(trainer)
 
 
 def _say(text: str) -> None:
@@ -295,11 +308,11 @@ def _say(text: str) -> None:
 
 def _write_test_tables(
     args: argparse.Namespace,
+    kind: AgentKind,
     env_config: EnvConfig,
     seeds: list[int],
     policies: list[Any],
     diverged: dict[int, int],
-    continuous: bool,
     out: Path,
 ) -> None:
     sections, frames = [], []
@@ -307,16 +320,14 @@ def _write_test_tables(
         if seed in diverged:
             sections.append(f"## seed {seed}\n\ndiverged during episode {diverged[seed]}\n")
             continue
-        _, frame = evaluate(
-            policy, args.test_episodes, config=env_config, seed=seed, continuous=continuous
-        )
+        _, frame = kind.evaluate(policy, args.test_episodes, env_config, seed)
         frame.insert(0, "seed", seed)
         frames.append(frame)
         table = terminal_table_markdown(frame, v_lim_mps=env_config.v_lim_mps)
         sections.append(f"## seed {seed}\n\n{table}\n")
     if frames:
         pooled = pd.concat(frames, ignore_index=True)
-        pooled.to_parquet(out / "test_episodes.parquet", index=False)
+        pooled.to_parquet(out / TEST_FILE, index=False)
         table = terminal_table_markdown(pooled, v_lim_mps=env_config.v_lim_mps)
         sections.insert(0, f"## all seeds\n\n{table}\n")
     text = f"# Test episodes: {args.preset}, {args.test_episodes} per seed\n\n" + "\n".join(
@@ -327,7 +338,7 @@ def _write_test_tables(
 
 
 def _check_same_run(
-    trainer: DQNTrainer, agent: Any, env: EnvConfig, seeds: list[int], episodes: int
+    trainer: ResumableTrainer, agent: Any, env: EnvConfig, seeds: list[int], episodes: int
 ) -> None:
     problems = []
     if trainer.config != agent:

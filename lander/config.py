@@ -1,19 +1,31 @@
 """Configuration of the powered-descent environment (docs/environment.md) and its scenario presets.
 
-Every constant of the environment lives in :class:`EnvConfig`, a frozen dataclass that
-validates itself on construction. Scenario presets are plain dictionaries of overrides, so
-``make_config("disturbed", tmax_xy_n=11_000.0)`` is a chapter-6 environment with a different
-lateral thrust.
+Every constant of the environment lives in :class:`EnvConfig`, a frozen configuration
+(:mod:`lander.configmodel`) that validates itself on construction. Scenario presets are
+plain dictionaries of overrides, so ``make_config("disturbed", tmax_xy_n=11_000.0)`` is a
+chapter-6 environment with a different lateral thrust.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+
+from pydantic import BeforeValidator, Field, model_validator
+
+from lander.configmodel import (
+    Allowed,
+    ConfigError,
+    ConfigModel,
+    Count,
+    Finite,
+    NonNegative,
+    Positive,
+    as_float_tuple,
+    as_tuple,
+    require,
+)
 
 Vec3 = tuple[float, float, float]
 
@@ -34,151 +46,190 @@ RHO_2_N = 19_200.0
 TMAX_XY_CH5_N = math.sqrt((RHO_2_N**2 - 12_000.0**2) / 2.0)
 
 
-class ConfigError(ValueError):
-    """An invalid configuration value; the message names the field and what is allowed."""
+def _per_axis(value: Any) -> Any:
+    """One number for every axis, or three numbers (a list in TOML and JSON)."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return (float(value),) * 3
+    return as_float_tuple(value)
 
 
-def _vec3(value: Any, name: str) -> Vec3:
-    try:
-        items = tuple(float(v) for v in value)
-    except TypeError:
-        items = (float(value),) * 3
-    except ValueError as exc:
-        raise ConfigError(f"{name}: expected three numbers, got {value!r}") from exc
-    if len(items) != 3:
-        raise ConfigError(f"{name}: expected three numbers, got {len(items)} ({value!r})")
-    return (items[0], items[1], items[2])
+def _levels(value: Any) -> Any:
+    if isinstance(value, int) and not isinstance(value, bool):
+        return (value,) * 3
+    return as_tuple(value)
 
 
-@dataclass(frozen=True)
-class EnvConfig:
+def _coeffs(value: Any) -> Any:
+    axes = as_tuple(value)
+    return tuple(as_float_tuple(a) for a in axes) if isinstance(axes, tuple) else axes
+
+
+_FiniteItem = Annotated[float, Field(allow_inf_nan=False)]
+_NonNegativeItem = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Axes = Annotated[
+    tuple[_FiniteItem, _FiniteItem, _FiniteItem],
+    BeforeValidator(_per_axis),
+    Allowed("three finite numbers (x, y, z), or one for every axis"),
+]
+NonNegativeAxes = Annotated[
+    tuple[_NonNegativeItem, _NonNegativeItem, _NonNegativeItem],
+    BeforeValidator(_per_axis),
+    Allowed("three numbers >= 0 (x, y, z), or one for every axis"),
+]
+_Level = Annotated[int, Field(ge=2)]
+Mass = Annotated[float, Field(gt=0, allow_inf_nan=False), Allowed("a finite mass > 0 kg")]
+
+
+class EnvConfig(ConfigModel):
     """Every constant of the 3-DOF Mars powered-descent environment.
 
     Units are SI and appear in field names. Vector fields accept a scalar (same value on
     every axis) or three numbers and are stored as tuples.
     """
 
+    config_label = "environment"
+
     # --- dynamics (Eq. 4.1-4.3) ---
-    gravity_mps2: Vec3 = (0.0, 0.0, -3.7114)
+    gravity_mps2: Axes = (0.0, 0.0, -3.7114)
     """Gravitational acceleration of Mars, surface-fixed frame."""
-    isp_s: float = 210.0
+    isp_s: Positive = 210.0
     """Specific impulse of the engine."""
-    g_ref_mps2: float = 9.81
+    g_ref_mps2: Positive = 9.81
     """Reference gravity for the fuel rate alpha_T = 1 / (Isp g_ref)."""
-    dt_s: float = 0.2
+    dt_s: Positive = 0.2
     """Control interval; thrust is held constant over it."""
-    substeps: int = 4
+    substeps: Count = 4
     """RK4 substeps per control interval (4 x 0.05 s)."""
-    max_steps: int = 500
+    max_steps: Count = 500
     """Episodes are truncated after this many control steps."""
 
     # --- disturbance force (§6.3.1, Table 6.6) ---
-    disturbance_mean_n: Vec3 = (0.0, 0.0, 0.0)
+    disturbance_mean_n: Axes = (0.0, 0.0, 0.0)
     """Mean of the disturbance force per axis."""
-    disturbance_std_n: Vec3 = (0.0, 0.0, 0.0)
+    disturbance_std_n: NonNegativeAxes = (0.0, 0.0, 0.0)
     """Standard deviation of the disturbance force per axis (0 disables the draw)."""
-    disturbance_interval_s: float = 1.0
+    disturbance_interval_s: Positive = 1.0
     """Disturbance samples are drawn this often and linearly interpolated in between."""
 
     # --- initial state (Table 4.1 uniform; Table 6.6 normal) ---
     init_distribution: InitDistribution = "uniform"
     """``uniform`` uses the *_low/*_high bounds, ``normal`` the *_mean/*_std fields."""
-    init_position_low_m: Vec3 = (0.0, -1000.0, 2300.0)
-    init_position_high_m: Vec3 = (2000.0, 1000.0, 2400.0)
-    init_velocity_low_mps: Vec3 = (-70.0, -30.0, -90.0)
-    init_velocity_high_mps: Vec3 = (-10.0, 30.0, -70.0)
-    init_mass_low_kg: float = 1900.0
-    init_mass_high_kg: float = 2100.0
-    init_position_mean_m: Vec3 = (1800.0, -900.0, 2390.0)
-    init_position_std_m: Vec3 = (5.0, 5.0, 5.0)
-    init_velocity_mean_mps: Vec3 = (-60.0, -25.0, -85.0)
-    init_velocity_std_mps: Vec3 = (1.67, 1.67, 1.67)
-    init_mass_mean_kg: float = 2000.0
-    init_mass_std_kg: float = 0.0
+    init_position_low_m: Axes = (0.0, -1000.0, 2300.0)
+    init_position_high_m: Axes = (2000.0, 1000.0, 2400.0)
+    init_velocity_low_mps: Axes = (-70.0, -30.0, -90.0)
+    init_velocity_high_mps: Axes = (-10.0, 30.0, -70.0)
+    init_mass_low_kg: Mass = 1900.0
+    init_mass_high_kg: Finite = 2100.0
+    init_position_mean_m: Axes = (1800.0, -900.0, 2390.0)
+    init_position_std_m: NonNegativeAxes = (5.0, 5.0, 5.0)
+    init_velocity_mean_mps: Axes = (-60.0, -25.0, -85.0)
+    init_velocity_std_mps: NonNegativeAxes = (1.67, 1.67, 1.67)
+    init_mass_mean_kg: Mass = 2000.0
+    init_mass_std_kg: NonNegative = 0.0
 
     # --- actions (§4.2.4, §5.4.2) ---
-    n_levels: tuple[int, int, int] = (3, 3, 3)
+    n_levels: Annotated[
+        tuple[_Level, _Level, _Level],
+        BeforeValidator(_levels),
+        Allowed("three integers >= 2 (levels in x, y, z)"),
+    ] = (3, 3, 3)
     """Discrete thrust levels per axis; action = i_x * n_y * n_z + i_y * n_z + i_z."""
-    tmax_xy_n: float = 5_000.0
+    tmax_xy_n: NonNegative = 5_000.0
     """Largest lateral thrust (x and y); levels are linspace(-tmax, tmax, n)."""
-    tz_max_n: float = 12_000.0
+    tz_max_n: Positive = 12_000.0
     """Largest vertical thrust; vertical levels run from 0 to this value."""
-    tz_mid_n: float | None = None
+    tz_mid_n: Annotated[Finite | None, Allowed("None or a number in (0, tz_max_n)")] = None
     """Vertical thrust at the middle level (None: 0.5 * tz_max_n)."""
-    thrust_norm_n: float | None = None
+    thrust_norm_n: Annotated[Positive | None, Allowed("None or a finite number > 0")] = None
     """F_T^max of Eq. 4.4 (None: the largest magnitude the action space can command)."""
 
     # --- reward (Eq. 4.4-4.11, Table 4.2) ---
-    alpha: float = -0.01
-    beta: float = -0.05
-    eta: float = 0.01
-    kappa: float = 10.0
-    r_lim_m: float = 5.0
-    v_lim_mps: float = 2.0
-    gs_lim_deg: float = 0.0
+    alpha: Finite = -0.01
+    beta: Finite = -0.05
+    eta: Finite = 0.01
+    kappa: Finite = 10.0
+    r_lim_m: NonNegative = 5.0
+    v_lim_mps: NonNegative = 2.0
+    gs_lim_deg: Annotated[
+        float, Field(ge=0, lt=90, allow_inf_nan=False), Allowed("a number in [0, 90)")
+    ] = 0.0
     """Glideslope limit of the success condition, degrees above the horizontal."""
-    tau1_s: float = 20.0
-    tau2_s: float = 100.0
-    target_altitude_m: float = 15.0
+    tau1_s: Positive = 20.0
+    tau2_s: Positive = 100.0
+    target_altitude_m: Finite = 15.0
     """Altitude of the aim point of v_targ above the target (Eq. 4.9)."""
-    vhat_offset_high_mps: float = 2.0
+    vhat_offset_high_mps: Finite = 2.0
     """Descent rate subtracted in v_hat above the aim altitude (Eq. 4.10)."""
-    vhat_offset_low_mps: float = 1.0
+    vhat_offset_low_mps: Finite = 1.0
     """Descent rate subtracted in v_hat below the aim altitude (Eq. 4.10)."""
-    norm_eps: float = 1e-6
+    norm_eps: Positive = 1e-6
     """Guard of the divisions by ||r_hat|| and ||v_hat||."""
     target_velocity_profile: TargetProfile = "heuristic"
     """``heuristic``: v_targ of Eq. 4.6-4.11; ``polynomial``: Eq. A.1 per axis with
     ``target_velocity_coeffs`` (Appendix A)."""
-    target_velocity_coeffs: tuple[tuple[float, ...], ...] = TABLE_A1_COEFFS
+    target_velocity_coeffs: Annotated[
+        tuple[
+            Annotated[tuple[_FiniteItem, ...], Field(min_length=1)],
+            Annotated[tuple[_FiniteItem, ...], Field(min_length=1)],
+            Annotated[tuple[_FiniteItem, ...], Field(min_length=1)],
+        ],
+        BeforeValidator(_coeffs),
+        Allowed("three non-empty sequences of finite numbers (x, y, z), each (c_1, c_2, ...)"),
+    ] = TABLE_A1_COEFFS
     """Per axis x, y, z: (c_1, c_2, c_3, ...) of v_targ_i = sum_d c_d r_i^d (no constant)."""
 
     # --- observations and termination ---
     observation: ObservationType = "shaped"
     """``shaped`` (Eq. 4.12) or ``raw`` (Eq. 4.13)."""
-    raw_scale: tuple[float, ...] = (0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.005)
+    raw_scale: Annotated[
+        tuple[_FiniteItem, ...],
+        BeforeValidator(as_float_tuple),
+        Field(min_length=7, max_length=7),
+        Allowed("seven finite numbers"),
+    ] = (0.01, 0.01, 0.01, 0.1, 0.1, 0.1, 0.005)
     """Scale of the raw observation (Eq. 4.14)."""
-    handover_altitude_m: float | None = None
+    handover_altitude_m: Annotated[
+        NonNegative | None, Allowed("None or a finite altitude >= 0 m")
+    ] = None
     """Terminate at r_z <= h for a terminal-descent controller (§6.3.3); None disables."""
 
-    _vector_fields = (
-        "gravity_mps2",
-        "disturbance_mean_n",
-        "disturbance_std_n",
-        "init_position_low_m",
-        "init_position_high_m",
-        "init_velocity_low_mps",
-        "init_velocity_high_mps",
-        "init_position_mean_m",
-        "init_position_std_m",
-        "init_velocity_mean_mps",
-        "init_velocity_std_mps",
-    )
-
-    def __post_init__(self) -> None:
-        for name in self._vector_fields:
-            object.__setattr__(self, name, _vec3(getattr(self, name), name))
-        # TOML and JSON give lists; store tuples so the config stays hashable.
-        if isinstance(self.n_levels, list | tuple):
-            object.__setattr__(self, "n_levels", tuple(self.n_levels))
-        elif isinstance(self.n_levels, int):
-            object.__setattr__(self, "n_levels", (self.n_levels,) * 3)
-        if isinstance(self.target_velocity_coeffs, list | tuple) and not isinstance(
-            self.target_velocity_coeffs, str
+    @model_validator(mode="after")
+    def _consistent(self) -> EnvConfig:
+        for lo, hi in (
+            ("init_position_low_m", "init_position_high_m"),
+            ("init_velocity_low_mps", "init_velocity_high_mps"),
         ):
-            try:
-                coeffs = tuple(
-                    tuple(float(c) for c in axis) for axis in self.target_velocity_coeffs
-                )
-            except (TypeError, ValueError):
-                raise ConfigError(
-                    f"target_velocity_coeffs = {self.target_velocity_coeffs!r} is invalid; "
-                    "allowed: three sequences of numbers (x, y, z)"
-                ) from None
-            object.__setattr__(self, "target_velocity_coeffs", coeffs)
-        if isinstance(self.raw_scale, list | tuple):
-            object.__setattr__(self, "raw_scale", tuple(float(s) for s in self.raw_scale))
-        _validate(self)
+            a, b = getattr(self, lo), getattr(self, hi)
+            require(all(x <= y for x, y in zip(a, b, strict=True)), lo, a, f"<= {hi} = {b}")
+        require(
+            self.init_mass_high_kg >= self.init_mass_low_kg,
+            "init_mass_high_kg",
+            self.init_mass_high_kg,
+            f">= init_mass_low_kg = {self.init_mass_low_kg}",
+        )
+        if self.tz_mid_n is not None:
+            require(
+                0 < self.tz_mid_n < self.tz_max_n,
+                "tz_mid_n",
+                self.tz_mid_n,
+                f"None or a number in (0, tz_max_n = {self.tz_max_n})",
+            )
+        # A full episode at full thrust must not burn more than the lightest lander weighs.
+        lightest = (
+            self.init_mass_low_kg
+            if self.init_distribution == "uniform"
+            else self.init_mass_mean_kg - 5 * self.init_mass_std_kg
+        )
+        burn = self.alpha_t * self.max_thrust_norm_n * self.dt_s * self.max_steps
+        if self.thrust_norm_n is None:
+            require(
+                burn < lightest,
+                "max_steps",
+                self.max_steps,
+                f"a horizon whose full-thrust burn ({burn:.0f} kg) stays below the lightest "
+                f"initial mass ({lightest:.0f} kg)",
+            )
+        return self
 
     # --- derived quantities ---
     @functools.cached_property
@@ -209,167 +260,6 @@ class EnvConfig:
     def disturbed(self) -> bool:
         return any(s > 0 for s in self.disturbance_std_n) or any(
             m != 0 for m in self.disturbance_mean_n
-        )
-
-    def replace(self, **overrides: Any) -> EnvConfig:
-        """A copy with some fields changed; unknown fields are an error naming them."""
-        return dataclasses.replace(self, **_check_names(overrides))
-
-    def to_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> EnvConfig:
-        return cls(**_check_names(dict(data)))
-
-
-def _check_names(overrides: dict[str, Any]) -> dict[str, Any]:
-    allowed = {f.name for f in dataclasses.fields(EnvConfig)}
-    unknown = sorted(set(overrides) - allowed)
-    if unknown:
-        raise ConfigError(
-            f"unknown environment field(s) {unknown}; allowed fields: {sorted(allowed)}"
-        )
-    return overrides
-
-
-def _require(ok: bool, name: str, value: Any, allowed: str) -> None:
-    if not ok:
-        raise ConfigError(f"{name} = {value!r} is invalid; allowed: {allowed}")
-
-
-def _finite(x: float) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _validate(c: EnvConfig) -> None:
-    positive = ("isp_s", "g_ref_mps2", "dt_s", "disturbance_interval_s", "tz_max_n")
-    for name in positive:
-        v = getattr(c, name)
-        _require(_finite(v) and v > 0, name, v, "a finite number > 0")
-    for name in ("tmax_xy_n", "r_lim_m", "v_lim_mps", "tau1_s", "tau2_s", "norm_eps"):
-        v = getattr(c, name)
-        _require(_finite(v) and v >= 0, name, v, "a finite number >= 0")
-    for name in ("tau1_s", "tau2_s", "norm_eps"):
-        v = getattr(c, name)
-        _require(v > 0, name, v, "a finite number > 0")
-    for name in ("alpha", "beta", "eta", "kappa", "target_altitude_m"):
-        v = getattr(c, name)
-        _require(_finite(v), name, v, "a finite number")
-    for name in ("vhat_offset_high_mps", "vhat_offset_low_mps"):
-        v = getattr(c, name)
-        _require(_finite(v), name, v, "a finite number")
-    for name in ("substeps", "max_steps"):
-        v = getattr(c, name)
-        _require(isinstance(v, int) and not isinstance(v, bool) and v >= 1, name, v, "int >= 1")
-    for name in EnvConfig._vector_fields:
-        v = getattr(c, name)
-        _require(all(math.isfinite(x) for x in v), name, v, "three finite numbers")
-    for name in ("disturbance_std_n", "init_position_std_m", "init_velocity_std_mps"):
-        v = getattr(c, name)
-        _require(all(x >= 0 for x in v), name, v, "three numbers >= 0")
-    _require(
-        c.init_distribution in ("uniform", "normal"),
-        "init_distribution",
-        c.init_distribution,
-        "'uniform' or 'normal'",
-    )
-    for lo, hi in (
-        ("init_position_low_m", "init_position_high_m"),
-        ("init_velocity_low_mps", "init_velocity_high_mps"),
-    ):
-        a, b = getattr(c, lo), getattr(c, hi)
-        _require(all(x <= y for x, y in zip(a, b, strict=True)), lo, a, f"<= {hi} = {b}")
-    for name in ("init_mass_low_kg", "init_mass_mean_kg"):
-        v = getattr(c, name)
-        _require(_finite(v) and v > 0, name, v, "a finite mass > 0 kg")
-    _require(
-        _finite(c.init_mass_high_kg) and c.init_mass_high_kg >= c.init_mass_low_kg,
-        "init_mass_high_kg",
-        c.init_mass_high_kg,
-        f">= init_mass_low_kg = {c.init_mass_low_kg}",
-    )
-    _require(
-        _finite(c.init_mass_std_kg) and c.init_mass_std_kg >= 0,
-        "init_mass_std_kg",
-        c.init_mass_std_kg,
-        "a finite number >= 0",
-    )
-    levels = c.n_levels
-    _require(
-        isinstance(levels, tuple)
-        and len(levels) == 3
-        and all(isinstance(n, int) and not isinstance(n, bool) and n >= 2 for n in levels),
-        "n_levels",
-        levels,
-        "three integers >= 2 (levels in x, y, z)",
-    )
-    if c.tz_mid_n is not None:
-        _require(
-            _finite(c.tz_mid_n) and 0 < c.tz_mid_n < c.tz_max_n,
-            "tz_mid_n",
-            c.tz_mid_n,
-            f"None or a number in (0, tz_max_n = {c.tz_max_n})",
-        )
-    if c.thrust_norm_n is not None:
-        _require(
-            _finite(c.thrust_norm_n) and c.thrust_norm_n > 0,
-            "thrust_norm_n",
-            c.thrust_norm_n,
-            "None or a finite number > 0",
-        )
-    _require(
-        _finite(c.gs_lim_deg) and 0 <= c.gs_lim_deg < 90,
-        "gs_lim_deg",
-        c.gs_lim_deg,
-        "a number in [0, 90)",
-    )
-    _require(c.observation in ("shaped", "raw"), "observation", c.observation, "'shaped' or 'raw'")
-    _require(
-        c.target_velocity_profile in ("heuristic", "polynomial"),
-        "target_velocity_profile",
-        c.target_velocity_profile,
-        "'heuristic' or 'polynomial'",
-    )
-    coeffs = c.target_velocity_coeffs
-    _require(
-        isinstance(coeffs, tuple)
-        and len(coeffs) == 3
-        and all(
-            isinstance(axis, tuple) and len(axis) >= 1 and all(math.isfinite(x) for x in axis)
-            for axis in coeffs
-        ),
-        "target_velocity_coeffs",
-        coeffs,
-        "three non-empty sequences of finite numbers (x, y, z), each (c_1, c_2, ...)",
-    )
-    _require(
-        len(c.raw_scale) == 7 and all(_finite(float(s)) for s in c.raw_scale),
-        "raw_scale",
-        c.raw_scale,
-        "seven finite numbers",
-    )
-    if c.handover_altitude_m is not None:
-        _require(
-            _finite(c.handover_altitude_m) and c.handover_altitude_m >= 0,
-            "handover_altitude_m",
-            c.handover_altitude_m,
-            "None or a finite altitude >= 0 m",
-        )
-    # A full episode at full thrust must not burn more than the lightest lander weighs.
-    lightest = (
-        c.init_mass_low_kg
-        if c.init_distribution == "uniform"
-        else c.init_mass_mean_kg - 5 * c.init_mass_std_kg
-    )
-    burn = c.alpha_t * c.max_thrust_norm_n * c.dt_s * c.max_steps
-    if c.thrust_norm_n is None:
-        _require(
-            burn < lightest,
-            "max_steps",
-            c.max_steps,
-            f"a horizon whose full-thrust burn ({burn:.0f} kg) stays below the lightest "
-            f"initial mass ({lightest:.0f} kg)",
         )
 
 

@@ -27,18 +27,24 @@ from lander.reward import (
     success_condition,
     target_velocity,
 )
+from lander.vocabulary import (
+    FUEL,
+    GLIDESLOPE_OK,
+    SUCCESS,
+    TERMINAL_METRICS,
+    XY_POSITION,
+    XY_VELOCITY,
+    Z_VELOCITY,
+)
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 #: Keys of the per-episode terminal statistics (docs/environment.md), in table order.
 TERMINAL_KEYS = (
-    "xy_position_m",
-    "xy_velocity_mps",
-    "z_velocity_mps",
-    "fuel_kg",
+    *TERMINAL_METRICS,
     "landed",
-    "success",
+    SUCCESS,
     "min_glideslope_deg",
     "glideslope_ok",
     "truncated",
@@ -176,14 +182,14 @@ class DescentBatch:
         c = self.config
         landed = self.position[:, 2] <= 0.0
         return {
-            "xy_position_m": norm_xy(self.position),
-            "xy_velocity_mps": norm_xy(self.velocity),
-            "z_velocity_mps": np.abs(self.velocity[:, 2]),
-            "fuel_kg": self.mass0 - self.mass,
+            XY_POSITION: norm_xy(self.position),
+            XY_VELOCITY: norm_xy(self.velocity),
+            Z_VELOCITY: np.abs(self.velocity[:, 2]),
+            FUEL: self.mass0 - self.mass,
             "landed": landed,
-            "success": out.success.copy(),
+            SUCCESS: out.success.copy(),
             "min_glideslope_deg": self.min_glideslope.copy(),
-            "glideslope_ok": self.min_glideslope >= c.gs_lim_deg,
+            GLIDESLOPE_OK: self.min_glideslope >= c.gs_lim_deg,
             "truncated": out.truncated.copy(),
             "episode_return": self.episode_return.copy(),
             "episode_steps": self.steps.copy(),

@@ -7,20 +7,22 @@ from typing import Any
 
 import pandas as pd
 
-#: (column of the per-episode frame, row label of the table, unit).
-TABLE_METRICS = (
-    ("xy_position_m", "xy-position", "m"),
-    ("xy_velocity_mps", "xy-velocity", "m/s"),
-    ("z_velocity_mps", "z-velocity", "m/s"),
-    ("fuel_kg", "fuel", "kg"),
+from lander.vocabulary import (
+    EPISODE_COUNT,
+    GLIDESLOPE_OK,
+    GLIDESLOPE_RATE,
+    SUCCESS,
+    SUCCESS_RATE,
+    TERMINAL_LABELS,
+    TERMINAL_METRICS,
 )
 
 
-def episodes_frame(episodes: Iterable[Mapping[str, Any]] | pd.DataFrame) -> pd.DataFrame:
+def terminal_frame(episodes: Iterable[Mapping[str, Any]] | pd.DataFrame) -> pd.DataFrame:
     """Per-episode terminal statistics (``info["terminal"]`` dicts) as a DataFrame."""
     frame = episodes.copy() if isinstance(episodes, pd.DataFrame) else pd.DataFrame(list(episodes))
-    missing = [c for c, _, _ in TABLE_METRICS if c not in frame.columns]
-    missing += [c for c in ("success", "glideslope_ok") if c not in frame.columns]
+    missing = [c for c in TERMINAL_METRICS if c not in frame.columns]
+    missing += [c for c in (SUCCESS, GLIDESLOPE_OK) if c not in frame.columns]
     if missing:
         raise ValueError(f"terminal statistics are missing columns {missing}")
     return frame
@@ -58,11 +60,12 @@ def terminal_table(
         reward-hacking counts of :func:`reward_hacking` (``landed``, ``truncated``,
         ``hard_landings``).
     """
-    frame = episodes_frame(episodes)
+    frame = terminal_frame(episodes)
     if frame.empty:
         raise ValueError("terminal_table needs at least one finished episode")
     rows = {}
-    for column, label, unit in TABLE_METRICS:
+    for column in TERMINAL_METRICS:
+        label, unit = TERMINAL_LABELS[column]
         values = frame[column].astype(float)
         rows[f"{label} ({unit})"] = {
             "mean": values.mean(),
@@ -72,9 +75,9 @@ def terminal_table(
         }
     table = pd.DataFrame.from_dict(rows, orient="index")
     table.index.name = "terminal state"
-    table.attrs["episodes"] = len(frame)
-    table.attrs["success_rate"] = float(frame["success"].astype(float).mean())
-    table.attrs["glideslope_rate"] = float(frame["glideslope_ok"].astype(float).mean())
+    table.attrs[EPISODE_COUNT] = len(frame)
+    table.attrs[SUCCESS_RATE] = float(frame[SUCCESS].astype(float).mean())
+    table.attrs[GLIDESLOPE_RATE] = float(frame[GLIDESLOPE_OK].astype(float).mean())
     if "landed" in frame.columns:
         table.attrs["landed_rate"] = float(frame["landed"].astype(float).mean())
     table.attrs.update(reward_hacking(frame, v_lim_mps))
@@ -105,9 +108,8 @@ def terminal_table_markdown(
 
 
 __all__ = [
-    "TABLE_METRICS",
-    "episodes_frame",
     "reward_hacking",
+    "terminal_frame",
     "terminal_table",
     "terminal_table_markdown",
 ]

@@ -13,7 +13,7 @@ import json
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -24,8 +24,12 @@ from pydantic import (
     model_validator,
 )
 
-from agents.config import PRESET_ENVIRONMENTS, AgentConfigError, DQNConfig, get_preset
+from agents.config import PRESET_ENVIRONMENTS, AgentConfigError
+from agents.search_space import ParamSpec, check_space, example
 from lander.config import SCENARIOS, ConfigError, EnvConfig, make_config
+
+if TYPE_CHECKING:
+    from agents.registry import AgentKind
 
 
 class SpecError(ValueError):
@@ -34,33 +38,6 @@ class SpecError(ValueError):
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class ParamSpec(_Model):
-    """One dimension of a TPE search space."""
-
-    type: Literal["int", "float", "categorical"]
-    low: float | None = None
-    high: float | None = None
-    log: bool = False
-    step: float | None = None
-    choices: list[Any] | None = None
-
-    @model_validator(mode="after")
-    def _check(self) -> ParamSpec:
-        if self.type == "categorical":
-            if not self.choices:
-                raise ValueError("categorical parameters need a non-empty 'choices' list")
-            return self
-        if self.low is None or self.high is None:
-            raise ValueError(f"{self.type} parameters need 'low' and 'high'")
-        if not (math.isfinite(self.low) and math.isfinite(self.high)):
-            raise ValueError("'low' and 'high' must be finite")
-        if self.low > self.high:
-            raise ValueError(f"low = {self.low} is greater than high = {self.high}")
-        if self.log and self.low <= 0:
-            raise ValueError(f"log-scaled parameters need low > 0, got low = {self.low}")
-        return self
 
 
 class AgentSpec(_Model):
@@ -122,7 +99,8 @@ class StudySpec(_Model):
     """TPE: trials to run; grid: defaults to the size of the grid."""
     search_space: dict[str, ParamSpec] = Field(default_factory=dict)
     search_space_fn: str | None = None
-    """A registered define-by-run search space instead, e.g. ``sample_ppo_params``."""
+    """The agent kind's declared default search space instead, by its name (e.g.
+    ``sample_ppo_params``, PPO's rl-zoo3-style space)."""
     grid: dict[str, list[Any]] = Field(default_factory=dict)
     demos: str | None = None
     """Demonstration file for presets with k_demo > 0."""
@@ -160,6 +138,7 @@ class StudySpec(_Model):
             raise ValueError("a 'grid' study needs a [grid]")
         if self.kind == "grid" and any(len(v) == 0 for v in self.grid.values()):
             raise ValueError("every [grid] entry needs at least one value")
+        check_space(self.search_space)
         return self
 
     @property
@@ -176,39 +155,48 @@ class StudySpec(_Model):
     def scenario(self) -> str:
         return self.env.scenario or PRESET_ENVIRONMENTS.get(self.agent.preset, ("nominal", {}))[0]
 
+    def search_space_in_effect(self) -> dict[str, ParamSpec]:
+        """What a TPE trial asks for, in order: the agent kind's declared space when
+        ``search_space_fn`` names it, else ``[search_space]``."""
+        if self.search_space_fn is not None:
+            from agents.registry import kind_of
+
+            return dict(kind_of(self.agent.preset).search_space)
+        return dict(self.search_space)
+
     def configs(self, params: dict[str, Any]) -> tuple[Any, EnvConfig]:
-        """The agent and environment configuration of a trial with these parameters."""
+        """The agent and environment configuration of a trial with these parameters.
+
+        ``env.<field>`` parameters set environment fields, ``hidden_<n>`` layer n of kinds
+        with layer parameters, any other name the agent field of that name.
+        """
         from agents.registry import kind_of
 
         kind = kind_of(self.agent.preset)
         agent_over = dict(self.agent.overrides)
         env_over = dict(PRESET_ENVIRONMENTS.get(self.agent.preset, ("nominal", {}))[1])
         env_over.update(self.env.overrides)
-        if kind.name != "dqn":
-            for name, value in params.items():
-                if name.startswith("env."):
-                    env_over[name[4:]] = value
-                else:
-                    agent_over[name] = value
-            return kind.make_config(self.agent.preset, agent_over), make_config(
-                self.scenario, **env_over
-            )
-        hidden = list(get_preset(self.agent.preset, **agent_over).hidden)
+        layers = None
+        if kind.layers is not None:
+            layers = list(getattr(kind.make_config(self.agent.preset, agent_over), kind.layers))
         for name, value in params.items():
             if name.startswith("env."):
                 env_over[name[4:]] = value
-            elif name.startswith("hidden_"):
+            elif layers is not None and name.startswith("hidden_"):
                 index = int(name.split("_", 1)[1]) - 1
-                while len(hidden) <= index:
-                    hidden.append(hidden[-1])
-                hidden[index] = int(value)
+                while len(layers) <= index:
+                    layers.append(layers[-1])
+                layers[index] = int(value)
             else:
                 agent_over[name] = value
-        agent_over["hidden"] = tuple(hidden)
-        if self.batch_total is not None:
-            k_demo = agent_over.get("k_demo", get_preset(self.agent.preset).k_demo)
+        if kind.layers is not None:
+            agent_over[kind.layers] = tuple(layers or ())
+        if self.batch_total is not None and kind.accepts_demos:
+            k_demo = agent_over.get("k_demo", kind.make_config(self.agent.preset).k_demo)
             agent_over["batch_size"] = self.batch_total - int(k_demo)
-        return get_preset(self.agent.preset, **agent_over), make_config(self.scenario, **env_over)
+        return kind.make_config(self.agent.preset, agent_over), make_config(
+            self.scenario, **env_over
+        )
 
     def fingerprint(self) -> dict[str, Any]:
         """What must not change between runs of one stored study: everything that changes
@@ -222,7 +210,7 @@ class StudySpec(_Model):
             "agent": self.agent.model_dump(),
             "env": self.env.model_dump(),
             "test_env": self.test_env,
-            "search_space": {k: v.model_dump() for k, v in self.search_space.items()},
+            "search_space": {k: v.fingerprint() for k, v in self.search_space.items()},
             "search_space_fn": self.search_space_fn,
             "grid": self.grid,
             "bootstrap": self.bootstrap.model_dump(),
@@ -260,57 +248,54 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         check_env_id(spec.agent.preset, spec.env.id)
     except AgentConfigError as exc:
         raise SpecError(f"{source}: env.id: {exc}") from None
-    if spec.search_space_fn is not None and spec.search_space_fn not in kind.search_spaces:
+    if spec.search_space_fn is not None and spec.search_space_fn != kind.search_space_name:
         raise SpecError(
             f"{source}: search_space_fn: {spec.search_space_fn!r} is not registered for "
-            f"{kind.name}; allowed: {sorted(kind.search_spaces)}"
+            f"{kind.name}; allowed: {[kind.search_space_name]}"
         )
-    if kind.name != "dqn":
-        try:
-            spec.configs({})
-        except (ConfigError, AgentConfigError, ValueError, TypeError) as exc:
-            raise SpecError(f"{source}: agent.overrides: {exc}") from None
-        return spec
-    names = list(spec.search_space) if spec.kind == "tpe" else list(spec.grid)
     try:
         _, env = spec.configs({})
         env.replace(**spec.test_env)
+    except (ConfigError, ValueError) as exc:
+        raise SpecError(f"{source}: overrides: {exc}") from None
+    where = "search_space" if spec.kind == "tpe" else "grid"
+    try:
+        names = (
+            [p.target(n) for n, p in spec.search_space.items()]
+            if spec.kind == "tpe"
+            else list(spec.grid)
+        )
         for name in names:
-            _check_name(name)
+            _check_name(name, kind)
         if spec.kind == "grid":
             spec.configs({k: v[0] for k, v in spec.grid.items()})
         else:
-            spec.configs({k: _example(p) for k, p in spec.search_space.items()})
-    except (ConfigError, AgentConfigError, ValueError) as exc:
-        where = "search_space" if spec.kind == "tpe" else "grid"
-        raise SpecError(f"{source}: {where} / overrides: {exc}") from None
+            spec.configs(example(spec.search_space_in_effect()))
+    except (ConfigError, ValueError) as exc:
+        raise SpecError(f"{source}: {where}: {exc}") from None
     return spec
 
 
-def _check_name(name: str) -> None:
+def _check_name(name: str, kind: AgentKind) -> None:
+    """A ``ValueError`` unless ``name`` addresses an environment field, a layer of a kind
+    with layer parameters, or a field of the kind's config."""
+    fields = sorted(kind.config_type.model_fields)
     if name.startswith("env."):
-        if name[4:] not in EnvConfig.__dataclass_fields__:
+        if name[4:] not in EnvConfig.model_fields:
             raise ValueError(
-                f"{name!r}: unknown environment field; allowed: "
-                f"{sorted(EnvConfig.__dataclass_fields__)}"
+                f"{name!r}: unknown environment field; allowed: {sorted(EnvConfig.model_fields)}"
             )
-    elif name.startswith("hidden_"):
+    elif kind.layers is not None and name.startswith("hidden_"):
         suffix = name.split("_", 1)[1]
         if not suffix.isdigit() or int(suffix) < 1:
             raise ValueError(f"{name!r}: hidden layers are named hidden_1, hidden_2, ...")
-    elif name not in DQNConfig.__dataclass_fields__:
-        raise ValueError(
-            f"{name!r}: unknown parameter; allowed: hidden_<n>, env.<field>, "
-            f"{sorted(DQNConfig.__dataclass_fields__)}"
-        )
-
-
-def _example(p: ParamSpec) -> Any:
-    if p.type == "categorical":
-        assert p.choices is not None
-        return p.choices[0]
-    assert p.low is not None
-    return int(p.low) if p.type == "int" else float(p.low)
+    elif kind.layers is not None and name == kind.layers:
+        # configs() sets the layers from the preset and hidden_<n>: a whole-list
+        # parameter would be overwritten, so it is refused rather than ignored.
+        raise ValueError(f"{name!r}: search layer sizes as hidden_1, hidden_2, ...")
+    elif name not in fields:
+        layers = "hidden_<n>, " if kind.layers is not None else ""
+        raise ValueError(f"{name!r}: unknown parameter; allowed: {layers}env.<field>, {fields}")
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -27,6 +27,7 @@ from lander.env import PoweredDescentEnv
 from lander.guidance.problem import GuidanceConfig, Trajectory
 from lander.guidance.search import solve_min_fuel
 from lander.reward import glideslope_deg
+from lander.vocabulary import XY_POSITION
 
 Array = NDArray[np.float64]
 MASS0_KG = 2000.0
@@ -311,7 +312,7 @@ def make_demonstrations(
                     "heuristic_steps": len(rec.heuristic_actions),
                     "stored_steps": len(rec.transitions["action"]),
                     "success": rec.terminal["success"],
-                    "final_position_m": rec.terminal["xy_position_m"],
+                    "final_position_m": rec.terminal[XY_POSITION],
                     "final_speed_mps": math.hypot(
                         rec.terminal["xy_velocity_mps"], rec.terminal["z_velocity_mps"]
                     ),

@@ -26,6 +26,7 @@ from lander.dynamics import (
 from lander.guidance.problem import GuidanceConfig, Trajectory
 from lander.guidance.search import solve_min_fuel
 from lander.reward import glideslope_deg
+from lander.vocabulary import FUEL, GLIDESLOPE_OK, SUCCESS, XY_POSITION, XY_VELOCITY, Z_VELOCITY
 
 Array = NDArray[np.float64]
 
@@ -75,16 +76,14 @@ def _land(
     c = config
     min_gs = float(glideslope_deg(traj.position[:-1]).min())
     return {
-        "xy_position_m": float(math.hypot(r[0], r[1])),
-        "xy_velocity_mps": float(math.hypot(v[0], v[1])),
-        "z_velocity_mps": float(abs(v[2])),
-        "fuel_kg": fuel,
+        XY_POSITION: float(math.hypot(r[0], r[1])),
+        XY_VELOCITY: float(math.hypot(v[0], v[1])),
+        Z_VELOCITY: float(abs(v[2])),
+        FUEL: fuel,
         "landed": landed,
-        "success": bool(
-            landed and np.linalg.norm(r) < c.r_lim_m and np.linalg.norm(v) < c.v_lim_mps
-        ),
+        SUCCESS: bool(landed and np.linalg.norm(r) < c.r_lim_m and np.linalg.norm(v) < c.v_lim_mps),
         "min_glideslope_deg": min_gs,
-        "glideslope_ok": min_gs >= c.gs_lim_deg - 1e-6,
+        GLIDESLOPE_OK: min_gs >= c.gs_lim_deg - 1e-6,
         "status": traj.status,
     }
 
@@ -121,14 +120,14 @@ def terminal_descent(
         gravity = -config.gravity_mps2[2]
         vz = math.sqrt(velocity[2] ** 2 + 2 * gravity * altitude)  # free fall to the ground
         return {
-            "xy_position_m": float(math.hypot(position[0], position[1])),
-            "xy_velocity_mps": float(math.hypot(velocity[0], velocity[1])),
-            "z_velocity_mps": abs(vz),
-            "fuel_kg": 0.0,
+            XY_POSITION: float(math.hypot(position[0], position[1])),
+            XY_VELOCITY: float(math.hypot(velocity[0], velocity[1])),
+            Z_VELOCITY: abs(vz),
+            FUEL: 0.0,
             "landed": True,  # no thrust: it falls until r_z = 0
-            "success": False,
+            SUCCESS: False,
             "min_glideslope_deg": math.nan,
-            "glideslope_ok": False,
+            GLIDESLOPE_OK: False,
             "status": traj.status,
         }
     return _land(traj, config, rng, np.asarray(position[:2], dtype=np.float64))

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from lander.reward import glideslope_deg
+from lander.vocabulary import XY_POSITION
 from studies.reproduce.result import Reproduction
 from studies.reproduce.table import Measured
 
@@ -63,7 +64,7 @@ def run_table_5_2(scale: str, progress: Callable[[int, int], None] | None = None
     gs = env.gs_lim_deg
     speeds = [math.hypot(r.terminal["xy_velocity_mps"], r.terminal["z_velocity_mps"]) for r in ok]
     pinpoint = [
-        r.terminal["xy_position_m"] < env.r_lim_m and v < env.v_lim_mps
+        r.terminal[XY_POSITION] < env.r_lim_m and v < env.v_lim_mps
         for r, v in zip(ok, speeds, strict=True)
     ]
     opt_glideslope = [float(glideslope_deg(r.trajectory.position[:-1]).min()) for r in ok]

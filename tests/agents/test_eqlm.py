@@ -210,3 +210,12 @@ def test_weight_change_study(tmp_path):
     assert (fast > slow).all()  # ten times the learning rate moves beta further
     png = plot_weight_change(frame, tmp_path / "w.png")
     assert png.stat().st_size > 1000
+
+
+def test_landing_seeds_keep_the_stored_arithmetic_under_scheme_1():
+    from agents.eqlm_agent import landing_seed
+
+    assert landing_seed(7, 3, scheme=1) == 700_024  # 7 * 100_003 + 3, as stored studies had
+    new = {landing_seed(s, e) for s in range(3) for e in range(1, 4)}
+    assert len(new) == 9 and 700_024 not in new
+    assert landing_seed(7, 3) == landing_seed(7, 3, scheme=2) != landing_seed(3, 7)

@@ -129,3 +129,25 @@ def test_the_demos_fingerprint_is_the_file_name_only():
     a = parse_spec({**BASE, "demos": "/home/me/demos.npz"}).fingerprint()
     b = parse_spec({**BASE, "demos": "/elsewhere/demos.npz"}).fingerprint()
     assert a == b and a["demos"] == "demos.npz"
+
+
+def test_fingerprints_of_the_previous_version_are_unchanged():
+    """Stored studies compare fingerprints on resume: every bundled spec and the extra
+    specs of the fixture (made by commit 866fcf4) must give the stored values."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    fixture = Path(__file__).parents[1] / "data" / "spec_fingerprints_v11"
+    spec = importlib.util.spec_from_file_location("fingerprints_v11", fixture / "make_fixture.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    stored = json.loads((fixture / "fingerprints.json").read_text())
+    assert module.fingerprints() == stored
+
+
+def test_a_whole_layer_list_parameter_is_refused_for_layered_agents():
+    space = {"hidden": {"type": "categorical", "choices": [[16, 16]]}}
+    with pytest.raises(SpecError, match="hidden_1, hidden_2"):
+        parse_spec({**BASE, "search_space": space}, "my.toml")

@@ -1,0 +1,48 @@
+"""A DQN checkpoint written by the previous version (fields listed by hand) still loads and
+resumes to the numbers that version produced without the interruption.
+
+The fixture (tests/data/dqn_checkpoint_v1) was made at commit 866fcf4 by its
+``make_fixture.py``: a run interrupted after 137 steps, and the same run uninterrupted.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import torch
+
+from agents.dqn import CHECKPOINT_FIELDS, DQNTrainer, curve_frame
+
+FIXTURE = Path(__file__).parents[1] / "data" / "dqn_checkpoint_v1"
+
+
+def test_an_old_checkpoint_resumes_to_the_old_numbers(tmp_path):
+    shutil.copy(FIXTURE / "checkpoint.pt", tmp_path / "checkpoint.pt")
+    expected = torch.load(FIXTURE / "expected.pt", weights_only=True)
+    trainer = DQNTrainer.load_checkpoint(tmp_path)
+    assert trainer.global_step == 137 and trainer.seeds == [1, 2]
+    assert trainer.config.hidden == (8, 6) and trainer.env_config.tmax_xy_n == 7000.0
+    assert trainer.run()
+    pd.testing.assert_frame_equal(
+        curve_frame(trainer.rows), curve_frame(expected["rows"]), check_exact=True
+    )
+    for mine, old in zip(trainer.params, expected["params"], strict=True):
+        assert torch.equal(mine.detach(), old)
+    for mine, old in zip(trainer.target, expected["target"], strict=True):
+        assert torch.equal(mine, old)
+
+
+def test_a_checkpoint_is_written_in_the_old_layout(tmp_path):
+    old = torch.load(FIXTURE / "checkpoint.pt", weights_only=True)
+    trainer = DQNTrainer.load_checkpoint(FIXTURE)
+    trainer.save_checkpoint(tmp_path)
+    new = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
+    assert list(new) == list(old)  # same keys, same order
+    assert set(CHECKPOINT_FIELDS) < set(new)
+    for key in ("config", "env_config", "seeds", "n_episodes", "global_step", "diverged"):
+        assert new[key] == old[key], key
+    assert new["rows"] == old["rows"] and new["explore_rngs"] == old["explore_rngs"]
+    assert new["optimizer"]["state"].keys() == old["optimizer"]["state"].keys()
+    assert torch.equal(new["obs"], old["obs"])
