@@ -10,7 +10,6 @@ checkpoints, layer-size parameters). Nothing outside this module asks which kind
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +31,7 @@ from agents.sb3_agents import (
     SB3DQNConfig,
     train_sb3,
 )
-from agents.search_space import ParamSpec, suggest
+from agents.search_space import ParamSpec
 from lander.config import EnvConfig
 from lander.demo_file import Demonstrations
 from lander.vocabulary import (
@@ -116,12 +115,6 @@ class AgentKind:
     @property
     def env_id(self) -> str:
         return CONTINUOUS_ID if self.continuous else DISCRETE_ID
-
-    @property
-    def search_spaces(self) -> dict[str, Callable[[Any], dict[str, Any]]]:
-        """The default space as a define-by-run function, by its ``search_space_fn`` name
-        (the form studies.engine's ``suggest`` calls)."""
-        return {self.search_space_name: functools.partial(suggest, space=self.search_space)}
 
     def make_config(self, preset: str, overrides: Mapping[str, Any] | None = None) -> Any:
         base = self.presets[preset]

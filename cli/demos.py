@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -109,9 +108,7 @@ def run(args: argparse.Namespace) -> int:
 
     demos, stats, records = make_demonstrations(args.state, guidance, env, progress)
     bar.close()
-    path = save_demonstrations(
-        args.out, demos, env, extra={"guidance": dataclasses.asdict(guidance)}
-    )
+    path = save_demonstrations(args.out, demos, env, extra={"guidance": guidance.to_dict()})
     if args.stats is not None:
         stats.to_csv(args.stats, index=False)
     print(statistics_tables(stats, guidance, env.gs_lim_deg))

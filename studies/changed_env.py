@@ -51,16 +51,18 @@ def online_rows(
     n_ep: int,
     test_episodes: int,
     terminal_descent: bool,
+    scheme: int,
 ) -> list[dict[str, Any]]:
     """Train fresh agents online for ``n_ep`` episodes (0: the offline baseline, tested
-    without updates), test them; one row per agent."""
+    without updates), test them; one row per agent. ``scheme`` is the grid's (the seeds of
+    the terminal descent's landings follow it)."""
     from agents.eqlm_agent import run_online
 
     g = GridSpec.model_validate(grid)
     client = MlflowClient(tracking_uri)
     agents, env = build_agents(g, client, run_id, replay_seed, seeds, changed)
     if n_ep > 0:
-        run_online(agents, env, n_ep, [s.train_env for s in seeds])
+        run_online(agents, env, n_ep, [s.train_env for s in seeds], scheme=scheme)
     test = run_online(
         agents,
         env,
@@ -68,6 +70,7 @@ def online_rows(
         [s.test_env for s in seeds],
         learn=n_ep > 0,
         terminal_descent=terminal_descent,
+        scheme=scheme,
     )
     mode = "online" if n_ep > 0 else "offline"
     return [
@@ -149,7 +152,11 @@ class ChangedEnvKind(UnitKind):
             seeds = [self.seeds.changed(p, i, s, exponent) for s in range(self.n_seeds)]
             args = (grid, uri, self.run_id, replay, seeds, changed, n_ep)
             units.append(
-                Unit(online_rows, (*args, self.test_episodes, self.terminal_descent), (n_ep,))
+                Unit(
+                    online_rows,
+                    (*args, self.test_episodes, self.terminal_descent, self.seeds.scheme),
+                    (n_ep,),
+                )
             )
         if self.terminal_descent:
             loop_args = (uri, self.run_id, changed, self.test_episodes)

@@ -13,13 +13,22 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Annotated, ClassVar, Literal
 
 import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import BeforeValidator, Field, model_validator
 
 from lander.config import RHO_2_N
+from lander.configmodel import (
+    Allowed,
+    ConfigModel,
+    NonNegative,
+    Positive,
+    as_float_tuple,
+    require,
+)
 
 Array = NDArray[np.float64]
 TzConstraint = Literal["thesis", "lossless", "off"]
@@ -31,42 +40,51 @@ ACCEL = LENGTH_M / TIME_S**2  # scaled acceleration unit, m/s^2
 SPEED = LENGTH_M / TIME_S  # scaled speed unit, m/s
 
 
-@dataclass(frozen=True)
-class GuidanceConfig:
+class GuidanceConfig(ConfigModel):
     """Constraints and solver settings of the optimal-control problem (Table 5.1 text)."""
 
-    rho1_n: float = 0.0
+    config_label: ClassVar[str] = "guidance"
+
+    rho1_n: NonNegative = 0.0
     """Minimum thrust magnitude."""
-    rho2_n: float = RHO_2_N
+    rho2_n: Positive = RHO_2_N
     """Maximum thrust magnitude."""
-    tz_max_n: float = 12_000.0
+    tz_max_n: Positive = 12_000.0
     """Maximum vertical thrust."""
     tz_constraint: TzConstraint = "thesis"
     """``thesis``: u_z <= sigma Tz_max / rho2 (Eq. 5.26, lossy; reproduces 340 kg);
     ``lossless``: u_z <= Tz_max e^-z0 (1 - (z - z0)); ``off``: no vertical limit."""
-    gs_lim_deg: float = 30.0
+    gs_lim_deg: Annotated[
+        float, Field(ge=0, lt=90, allow_inf_nan=False), Allowed("a number in [0, 90)")
+    ] = 30.0
     """Glideslope cone half-angle above the horizontal (Eq. 5.10)."""
-    pointing_deg: float = 90.0
+    pointing_deg: Positive = 90.0
     """Maximum angle between thrust and +z (Eq. 5.27)."""
-    dry_mass_kg: float | None = None
+    dry_mass_kg: Positive | None = None
     """Optional final-mass floor (off: the thesis gives no dry mass)."""
-    isp_s: float = 210.0
-    g_ref_mps2: float = 9.81
-    gravity_mps2: tuple[float, float, float] = (0.0, 0.0, -3.7114)
-    n_nodes: int = 100
+    isp_s: Positive = 210.0
+    g_ref_mps2: Positive = 9.81
+    gravity_mps2: Annotated[
+        tuple[float, float, float],
+        BeforeValidator(as_float_tuple),
+        Allowed("three numbers (m/s^2)"),
+    ] = (0.0, 0.0, -3.7114)
+    n_nodes: Annotated[int, Field(ge=5), Allowed("an integer >= 5")] = 100
     """Time steps of the discretisation."""
     discretisation: Literal["euler", "exact"] = "euler"
     """``euler``: r_k+1 = r_k + dt v_k (Eq. 5.36, the thesis; the flown trajectory then
     misses by about dt/2 x the velocity change); ``exact``: adds dt^2/2 (g + u_k), exact
     for the zero-order-hold acceleration."""
     solver: str = "CLARABEL"
-    t_min_s: float = 20.0
-    t_max_s: float | None = None
+    t_min_s: Positive = 20.0
+    t_max_s: Positive | None = None
     """None: 0.98 m0 / (alpha_T rho2), capped at the env horizon of 100 s."""
-    coarse_points: int = 8
+    coarse_points: Annotated[int, Field(ge=2), Allowed("an integer >= 2")] = 8
     """t_f values of the coarse sweep before golden-section refinement."""
-    golden_tol_s: float = 0.25
-    t_f_slack_s: float = 0.0
+    golden_tol_s: Positive = 0.25
+    t_f_slack_s: Annotated[
+        float, Field(ge=0, allow_inf_nan=False), Allowed("a finite number of seconds >= 0")
+    ] = 0.0
     """Seconds added to the t_f the search chooses; the trajectory is re-solved there
     (0: the lowest-fuel t_f, which lies at the edge of feasibility)."""
     hindsight_horizon: HindsightHorizon = "t_f"
@@ -74,30 +92,10 @@ class GuidanceConfig:
     demonstrations: ``t_f``: exactly round(t_f / dt) environment steps, the errors taken at
     t_f (Eq. 5.8-5.9); ``touchdown``: until the episode ends (touchdown or step limit)."""
 
-    def __post_init__(self) -> None:
-        if self.tz_constraint not in ("thesis", "lossless", "off"):
-            raise ValueError(
-                f"tz_constraint = {self.tz_constraint!r}; allowed: 'thesis', 'lossless', 'off'"
-            )
-        if not (0 <= self.rho1_n < self.rho2_n):
-            raise ValueError(
-                f"rho1_n = {self.rho1_n}, rho2_n = {self.rho2_n}; need 0 <= rho1 < rho2"
-            )
-        if not (0 <= self.gs_lim_deg < 90):
-            raise ValueError(f"gs_lim_deg = {self.gs_lim_deg}; allowed: [0, 90)")
-        if self.discretisation not in ("euler", "exact"):
-            raise ValueError(f"discretisation = {self.discretisation!r}; allowed: 'euler', 'exact'")
-        if self.n_nodes < 5:
-            raise ValueError(f"n_nodes = {self.n_nodes}; allowed: an integer >= 5")
-        slack = self.t_f_slack_s
-        if isinstance(slack, bool) or not isinstance(slack, int | float):
-            raise ValueError(f"t_f_slack_s = {slack!r}; allowed: a number of seconds >= 0")
-        if not (math.isfinite(slack) and slack >= 0):
-            raise ValueError(f"t_f_slack_s = {slack}; allowed: a finite number of seconds >= 0")
-        if self.hindsight_horizon not in ("t_f", "touchdown"):
-            raise ValueError(
-                f"hindsight_horizon = {self.hindsight_horizon!r}; allowed: 't_f', 'touchdown'"
-            )
+    @model_validator(mode="after")
+    def _consistent(self) -> GuidanceConfig:
+        require(self.rho1_n < self.rho2_n, "rho1_n", self.rho1_n, f"< rho2_n = {self.rho2_n}")
+        return self
 
     @property
     def alpha_t(self) -> float:

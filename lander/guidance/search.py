@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -14,18 +13,23 @@ _PROBLEMS: dict[GuidanceConfig, DescentProblem] = {}
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
+#: Settings of the t_f search and of the demonstrations, which leave the compiled problem as
+#: it is (reset to their defaults in the cache key).
+SEARCH_FIELDS = (
+    "t_min_s",
+    "t_max_s",
+    "coarse_points",
+    "golden_tol_s",
+    "t_f_slack_s",
+    "hindsight_horizon",
+)
+GUIDANCE_DEFAULTS = GuidanceConfig().to_dict()
+
+
 def problem_for(config: GuidanceConfig) -> DescentProblem:
     """The compiled DPP problem for a config (one per node count and constraint set; the
     search and demonstration settings do not change the problem)."""
-    key = dataclasses.replace(
-        config,
-        t_min_s=GuidanceConfig.t_min_s,
-        t_max_s=GuidanceConfig.t_max_s,
-        coarse_points=GuidanceConfig.coarse_points,
-        golden_tol_s=GuidanceConfig.golden_tol_s,
-        t_f_slack_s=GuidanceConfig.t_f_slack_s,
-        hindsight_horizon=GuidanceConfig.hindsight_horizon,
-    )
+    key = config.replace(**{name: GUIDANCE_DEFAULTS[name] for name in SEARCH_FIELDS})
     if key not in _PROBLEMS:
         _PROBLEMS[key] = DescentProblem(key)
     return _PROBLEMS[key]

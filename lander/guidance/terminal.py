@@ -9,7 +9,6 @@ environment's dynamics, disturbances included.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -114,7 +113,7 @@ def terminal_descent(
     altitude = max(float(position[2]), 1e-3)
     speed = float(np.linalg.norm(velocity))
     t_hi = min(30.0, 0.98 * mass / (g.alpha_t * g.rho2_n))
-    g = replace(g, t_min_s=max(0.2, altitude / max(speed, 1.0) * 0.3), t_max_s=t_hi)
+    g = g.replace(t_min_s=max(0.2, altitude / max(speed, 1.0) * 0.3), t_max_s=t_hi)
     traj = solve_min_fuel([0.0, 0.0, altitude], velocity, mass, g)
     if not traj.ok:
         gravity = -config.gravity_mps2[2]

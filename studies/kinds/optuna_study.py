@@ -52,24 +52,9 @@ def suggest(trial: optuna.Trial, spec: StudySpec) -> dict[str, Any]:
     """Ask for every parameter of the spec (define-by-run)."""
     if spec.kind == "grid":
         return {name: trial.suggest_categorical(name, values) for name, values in spec.grid.items()}
-    if spec.search_space_fn is not None:
-        from agents.registry import kind_of
+    from agents.search_space import suggest as suggest_space
 
-        return kind_of(spec.agent.preset).search_spaces[spec.search_space_fn](trial)
-    params: dict[str, Any] = {}
-    for name, p in spec.search_space.items():
-        if p.type == "categorical":
-            assert p.choices is not None
-            params[name] = trial.suggest_categorical(name, p.choices)
-        elif p.type == "int":
-            assert p.low is not None and p.high is not None
-            params[name] = trial.suggest_int(
-                name, int(p.low), int(p.high), step=int(p.step or 1), log=p.log
-            )
-        else:
-            assert p.low is not None and p.high is not None
-            params[name] = trial.suggest_float(name, p.low, p.high, step=p.step, log=p.log)
-    return params
+    return suggest_space(trial, spec.search_space_in_effect())
 
 
 def _set_metric_name(study: optuna.Study, name: str) -> None:

@@ -9,7 +9,7 @@ from typing import Any
 import optuna
 import pytest
 
-from agents.registry import AGENTS, kind_of
+from agents.registry import AGENTS
 from agents.search_space import suggest
 from studies.spec import SpecError, parse_spec
 
@@ -53,6 +53,8 @@ def _run(sample: Any, n_trials: int = 14) -> tuple[optuna.Study, list[dict[str, 
 
 
 def test_ppo_declared_space_asks_what_the_old_function_asked():
+    from studies.kinds.optuna_study import suggest as engine_suggest
+
     old_study, old_params = _run(sample_ppo_params_866fcf4)
     spec = parse_spec(
         {
@@ -66,7 +68,7 @@ def test_ppo_declared_space_asks_what_the_old_function_asked():
     )
     for sample in (
         lambda trial: suggest(trial, spec.search_space_in_effect()),
-        kind_of("ppo-default").search_spaces["sample_ppo_params"],  # what the engine calls
+        lambda trial: engine_suggest(trial, spec),  # what the engine calls
     ):
         study, params = _run(sample)
         assert params == old_params

@@ -192,6 +192,8 @@ def test_a_slack_past_burn_out_is_reported_not_raised():
         ({"t_f_slack_s": math.inf}, "t_f_slack_s = inf"),
         ({"t_f_slack_s": "2"}, "t_f_slack_s = '2'"),
         ({"hindsight_horizon": "end"}, "hindsight_horizon = 'end'"),
+        ({"n_node": 50}, "unknown guidance field(s) ['n_node']"),
+        ({"rho1_n": 20_000.0}, "rho1_n = 20000.0"),
     ],
 )
 def test_bad_guidance_values_are_one_line_errors(kwargs, fragment):
