@@ -345,6 +345,7 @@ def test_missing_demonstration_file_is_reported_before_work(tmp_path):
     assert not (tmp_path / "optuna.db").exists()
 
 
+@pytest.mark.slow  # the default run covers this twice: the README's `lander ui` and test_sweep_cmd
 def test_lander_ui_serves_the_store_on_loopback(tmp_path):
     import socket
     import urllib.request
