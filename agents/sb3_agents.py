@@ -77,13 +77,13 @@ class SB3DQNConfig(AgentConfig):
 
     hidden: LayerSizes = (150, 65, 165)
     lr: Positive = 2.08e-5
-    target_sync_steps: int = 65
-    eps_start: float = 0.269
+    target_sync_steps: Count = 65
+    eps_start: Fraction = 0.269
     eps_fraction: Annotated[float, Field(gt=0, le=1), Allowed("a number in (0, 1]")] = 0.5
     """SB3 decays epsilon over a fraction of the timestep budget, not over episodes."""
     gamma: Annotated[float, Field(gt=0, le=1), Allowed("a number in (0, 1]")] = 0.926
     batch_size: Count = 104
-    replay_capacity: int = 100_000
+    replay_capacity: Count = 100_000
 
     @classmethod
     def from_dqn(cls, c: Any, eps_fraction: float = 0.5) -> SB3DQNConfig:

@@ -12,7 +12,7 @@ as a define-by-run function would (same names, distributions and order).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, model_validator
@@ -91,6 +91,20 @@ class ParamSpec(BaseModel):
         assert self.low is not None
         return int(self.low) if self.type == "int" else float(self.low)
 
+    def extremes(self) -> list[Any]:
+        """Every suggestion a spec must be checked at: each choice, or both ends of the
+        range (the highest value the step reaches, as Optuna does)."""
+        if self.type == "categorical":
+            assert self.choices is not None
+            return list(self.choices)
+        assert self.low is not None and self.high is not None
+        high = self.high
+        if self.step:
+            high = self.low + math.floor((self.high - self.low) / self.step + 1e-9) * self.step
+        if self.type == "int":
+            return [int(self.low), int(high)]
+        return [float(self.low), float(high)]
+
     def fingerprint(self) -> dict[str, Any]:
         """The stored form: what a study compares on resume (unset later fields left out)."""
         data = self.model_dump()
@@ -130,6 +144,15 @@ def example(space: Mapping[str, ParamSpec]) -> dict[str, Any]:
     return _capped(space, {p.target(n): p.agent_value(p.example()) for n, p in space.items()})
 
 
+def extreme_points(space: Mapping[str, ParamSpec]) -> Iterator[tuple[str, Any, dict[str, Any]]]:
+    """``(entry, suggestion, parameters)`` for every extreme of every entry, the other
+    entries at their examples: what a spec is checked at before anything runs."""
+    base = {p.target(n): p.agent_value(p.example()) for n, p in space.items()}
+    for name, p in space.items():
+        for value in p.extremes():
+            yield name, value, _capped(space, {**base, p.target(name): p.agent_value(value)})
+
+
 def _ask(trial: Any, name: str, p: ParamSpec) -> Any:
     if p.type == "categorical":
         return trial.suggest_categorical(name, p.choices)
@@ -147,4 +170,4 @@ def _capped(space: Mapping[str, ParamSpec], params: dict[str, Any]) -> dict[str,
     return params
 
 
-__all__ = ["ParamSpec", "check_space", "example", "suggest"]
+__all__ = ["ParamSpec", "check_space", "example", "extreme_points", "suggest"]

@@ -101,8 +101,8 @@ def load_demonstrations(path: str | Path) -> Demonstrations:
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: data[name] for name in FIELDS}
             metadata = json.loads(str(data["metadata"]))
-    except (KeyError, ValueError, OSError) as exc:
-        raise DemoFileError(f"{path}: not a demonstration file ({exc})") from exc
+    except (KeyError, ValueError, OSError, EOFError) as exc:  # EOFError: an empty file
+        raise DemoFileError(f"{path}: not a demonstration file ({exc or 'empty'})") from exc
     n = arrays["obs"].shape[0]
     if n == 0 or any(a.shape[0] != n for a in arrays.values()):
         raise DemoFileError(f"{path}: arrays are empty or of different lengths")

@@ -100,6 +100,24 @@ def parse_grid_spec(data: dict[str, Any], source: str = "<spec>") -> GridSpec:
             f"{source}: pretrain.preset: {spec.pretrain.preset!r} is not a DQN "
             f"preset; allowed: {sorted(PRESETS)}"
         )
+    # Build what the pretraining task will build, so that a bad override is refused here,
+    # before anything is written, and not inside a Ray task.
+    from agents.config import get_preset
+    from lander.config import SCENARIOS, make_config
+
+    p = spec.pretrain
+    if p.scenario not in SCENARIOS:
+        raise SpecError(
+            f"{source}: pretrain.scenario: {p.scenario!r} is unknown; allowed: {sorted(SCENARIOS)}"
+        )
+    for field, build in (
+        ("pretrain.env_overrides", lambda: make_config(p.scenario, **p.env_overrides)),
+        ("pretrain.overrides", lambda: get_preset(p.preset, **p.overrides)),
+    ):
+        try:
+            build()
+        except (TypeError, ValueError) as exc:
+            raise SpecError(f"{source}: {field}: {exc}") from None
     return spec
 
 

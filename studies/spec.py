@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import tomllib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -25,7 +26,7 @@ from pydantic import (
 )
 
 from agents.config import PRESET_ENVIRONMENTS, AgentConfigError
-from agents.search_space import ParamSpec, check_space, example
+from agents.search_space import ParamSpec, check_space, extreme_points
 from lander.config import SCENARIOS, ConfigError, EnvConfig, make_config
 
 if TYPE_CHECKING:
@@ -267,12 +268,21 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         )
         for name in names:
             _check_name(name, kind)
-        if spec.kind == "grid":
-            spec.configs({k: v[0] for k, v in spec.grid.items()})
-        else:
-            spec.configs(example(spec.search_space_in_effect()))
     except (ConfigError, ValueError) as exc:
         raise SpecError(f"{source}: {where}: {exc}") from None
+    # Every value a trial can be given, not only the first: a bad end of a range must be
+    # refused here, before a study is created, not in the trial that draws it.
+    points: Iterator[tuple[str, Any, dict[str, Any]]]
+    if spec.kind == "grid":
+        first = {k: v[0] for k, v in spec.grid.items()}
+        points = ((k, x, {**first, k: x}) for k, values in spec.grid.items() for x in values)
+    else:
+        points = extreme_points(spec.search_space_in_effect())
+    for name, value, params in points:
+        try:
+            spec.configs(params)
+        except (ConfigError, ValueError) as exc:
+            raise SpecError(f"{source}: {where}.{name}: the value {value!r}: {exc}") from None
     return spec
 
 

@@ -324,7 +324,15 @@ def make_demonstrations(
             progress(i + 1, len(ics))
     ok = [r for r in records if isinstance(r, DemoRecord)]
     if not ok:
-        raise RuntimeError("no demonstration could be computed: every optimisation failed")
+        # Every one failed: the settings, not one hard initial state, are the cause (e.g. a
+        # t_f slack that pushes the time of flight past what the lander's fuel allows).
+        statuses = sorted({str(s.get("status")) for s in stats})
+        raise ValueError(
+            f"no demonstration could be computed: all {len(ics)} optimisations failed "
+            f"(status {', '.join(statuses)}) with t_f_slack_s = {guidance.t_f_slack_s:g} s, "
+            f"n_nodes = {guidance.n_nodes}, tz_constraint = {guidance.tz_constraint!r}; "
+            "allowed: settings under which the optimiser finds a trajectory (the defaults do)"
+        )
     cat = {k: np.concatenate([r.transitions[k] for r in ok]) for k in ok[0].transitions}
     demos = Demonstrations(
         obs=cat["obs"].astype(np.float32),

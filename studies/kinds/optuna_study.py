@@ -139,6 +139,17 @@ def _grid_size(grid: dict[str, list[Any]]) -> int:
     return len({_key(p) for p in points})
 
 
+def grid_done(study: optuna.Study, spec: StudySpec) -> str | None:
+    """Why a grid study has nothing left (every point ran or is running), or None."""
+    if spec.kind != "grid" or spec.sampler.allow_repeats:
+        return None
+    trials = study.get_trials(deepcopy=False)
+    running = [t for t in trials if t.state == TrialState.RUNNING]
+    size = _grid_size(spec.grid)
+    seen = {_key(t.params) for t in counted(trials) + running}
+    return f"all {size} points of the grid have been run" if len(seen) >= size else None
+
+
 def ask_new(study: optuna.Study, spec: StudySpec) -> tuple[optuna.Trial, dict[str, Any]] | str:
     """A trial with a configuration not run before (unless repeats are allowed), or why
     there is none: a grid whose every point ran, or a sampler that proposed only finished
@@ -150,10 +161,9 @@ def ask_new(study: optuna.Study, spec: StudySpec) -> tuple[optuna.Trial, dict[st
         trials = study.get_trials(deepcopy=False)
         running = [t for t in trials if t.state == TrialState.RUNNING]
         seen = {_key(t.params): t.number for t in counted(trials) + running}
-    if spec.kind == "grid" and not repeats:
-        size = _grid_size(spec.grid)
-        if len(seen) >= size:
-            return f"all {size} points of the grid have been run"
+    done = grid_done(study, spec)
+    if done is not None:
+        return done
     for _ in range(MAX_REASKS + 1):
         trial = study.ask()
         params = suggest(trial, spec)
@@ -173,6 +183,7 @@ __all__ = [
     "MAX_REASKS",
     "ask_new",
     "counted",
+    "grid_done",
     "load_study",
     "make_sampler",
     "sampler_seed",

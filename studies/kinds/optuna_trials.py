@@ -24,7 +24,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
-from studies.kinds.optuna_study import ask_new, counted, load_study, tell
+from studies.kinds.optuna_study import ask_new, counted, grid_done, load_study, tell
 from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, open_trial_run
 from studies.losses import bootstrap_random_state, trial_loss
 from studies.spec import StudySpec
@@ -102,7 +102,12 @@ class OptunaKind(UnitKind):
         return len(counted(self.study.get_trials(deepcopy=False)))
 
     def nothing_to_run(self) -> bool:
-        return self.counted() >= self.n_trials
+        """The trial count is reached, or a grid has run every point (no Ray is started)."""
+        if self.counted() >= self.n_trials:
+            return True
+        assert self.study is not None
+        self.stopped = grid_done(self.study, self.spec)
+        return self.stopped is not None
 
     def best_trial(self) -> FrozenTrial | None:
         assert self.study is not None

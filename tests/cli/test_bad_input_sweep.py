@@ -43,6 +43,11 @@ CASES: list[tuple[list[str], str]] = [
     (["sweep", MALFORMED], "b-malformed.toml: not valid TOML"),
     (["sweep", "nope.toml"], "nope.toml: no such spec file"),
     (["sweep", UNKNOWN_FIELD], "b-unknown-field.toml: bogus_field"),
+    # every value a trial can draw is checked before a study exists, not only the first
+    (["sweep", str(SPECS / "b-tpe-bad-high.toml")], "search_space.gamma: the value 1.5: gamma"),
+    (["sweep", str(SPECS / "b-grid-kind-bad-value.toml")], "grid.gamma: the value 1.5: gamma"),
+    (["sweep", str(SPECS / "b-grid-bad-override.toml")], "pretrain.overrides: lr = -1.0"),
+    (["sweep", str(SPECS / "b-grid-bad-env.toml")], "pretrain.env_overrides: observation"),
     # grid-only options
     (["sweep", GRID, "--refine", "a,b"], "--refine"),
     (["sweep", GRID, "--refine", "1"], "--refine"),

@@ -26,11 +26,15 @@ CASES = [
     ([*TRAIN, "--agent", "nokey"], "--agent 'nokey': expected KEY=VALUE"),
     ([*TRAIN, "--env", "foo=1"], "unknown environment field(s) ['foo']"),
     ([*TRAIN, "--demos", "missing.npz"], "missing.npz: no such file"),
+    ([*TRAIN, "--demos", "empty.npz"], "empty.npz: not a demonstration file"),
     ([*TRAIN, "--state", "bad"], "--state"),
     ([*TRAIN, "--env-id", "lander/PoweredDescentContinuous-v0"], "needs lander/PoweredDescent-v0"),
     ([*TRAIN, "--resume"], "--resume: run holds no checkpoint"),
     ([*TRAIN, "--preset", "nope"], "--preset"),
     ([*TRAIN, "--preset", "sb3-dqn", "--agent", "foo=1"], "unknown SB3 DQN field(s) ['foo']"),
+    ([*TRAIN, "--preset", "sb3-dqn", "--agent", "eps_start=7"], "eps_start = 7"),
+    ([*TRAIN, "--preset", "sb3-dqn", "--agent", "target_sync_steps=0"], "target_sync_steps = 0"),
+    ([*TRAIN, "--preset", "sb3-dqn", "--agent", "replay_capacity=-5"], "replay_capacity = -5"),
     ([*TRAIN, "--preset", "ppo-default", "--agent", "foo=1"], "unknown PPO field(s) ['foo']"),
     ([*TRAIN, "--preset", "ppo-default", "--agent", "n_envs=0"], "n_envs"),
     ([*TRAIN, "--preset", "ppo-default", "--resume"], "cannot be resumed"),
@@ -49,6 +53,7 @@ def test_bad_input_is_one_line_and_changes_nothing(argv, fragment, tmp_path, mon
     (tmp_path / "afile").write_text("x")
     (tmp_path / "afolder").mkdir()
     (tmp_path / "demos.npz").write_bytes(b"not checked before the agent")
+    (tmp_path / "empty.npz").write_bytes(b"")
     before = tree_state(tmp_path)
     outcome = run_main(argv, capsys)
     assert outcome.code == 2, outcome.err

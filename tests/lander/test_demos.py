@@ -24,6 +24,7 @@ from lander.guidance.demos import (
     demo_initial_conditions,
     heuristic_action,
     make_demonstration,
+    make_demonstrations,
     statistics_tables,
 )
 from tests.cli.helpers import run_main, tree_state
@@ -248,3 +249,11 @@ def test_statistics_tables_count_the_glideslope_with_and_without_the_last_state(
     assert "| fuel (kg) | 290.00 | 280.00 | 300.00 | 8.16 |" in text
     assert "fuel 286 / 240.3 / 335.8 / 27.1 kg" in text  # the thesis's beside ours
     assert "heuristic flown to t_f, t_f slack 2 s" in text
+
+
+def test_settings_under_which_every_optimisation_fails_are_a_one_line_error():
+    """A t_f slack far past the horizon fails every solve: the error names the setting."""
+    with pytest.raises(ValueError) as info:
+        make_demonstrations("shaped", GuidanceConfig(t_f_slack_s=200.0))
+    message = str(info.value)
+    assert "t_f_slack_s = 200 s" in message and "allowed" in message and "\n" not in message
