@@ -144,7 +144,10 @@ def add_parser(sub: Any) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override an environment field (repeatable; VALUE read as JSON)",
+        help=(
+            "override an environment field (repeatable; VALUE read as JSON; "
+            "scenario and observation are set with --scenario and --state)"
+        ),
     )
     p.add_argument(
         "--checkpoint-every",
@@ -170,7 +173,12 @@ def build_configs(args: argparse.Namespace) -> tuple[Any, EnvConfig]:
         overrides = {k: v for k, v in overrides.items() if k == "observation"}
     if args.state is not None:
         overrides["observation"] = args.state
-    overrides.update(parse_assignments(args.env, "--env"))
+    env_assignments = parse_assignments(args.env, "--env")
+    # Fields that have their own option are set there, so that two options never disagree.
+    for name, option in (("scenario", "--scenario"), ("observation", "--state")):
+        if name in env_assignments:
+            raise ValueError(f"--env {name}=...: set it with {option} instead")
+    overrides.update(env_assignments)
     try:
         return agent, make_config(args.scenario or scenario, **overrides)
     except (ValueError, TypeError) as exc:

@@ -27,6 +27,8 @@ CASES = [
     ([*TRAIN, "--env", "foo=1"], "unknown environment field(s) ['foo']"),
     ([*TRAIN, "--demos", "missing.npz"], "missing.npz: no such file"),
     ([*TRAIN, "--demos", "empty.npz"], "empty.npz: not a demonstration file"),
+    ([*TRAIN, "--env", 'scenario="moon"'], "--env scenario=...: set it with --scenario"),
+    ([*TRAIN, "--env", 'observation="raw"'], "--env observation=...: set it with --state"),
     ([*TRAIN, "--state", "bad"], "--state"),
     ([*TRAIN, "--env-id", "lander/PoweredDescentContinuous-v0"], "needs lander/PoweredDescent-v0"),
     ([*TRAIN, "--resume"], "--resume: run holds no checkpoint"),
