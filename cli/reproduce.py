@@ -4,23 +4,27 @@ With no ID it lists what it regenerates and what each result needs at each scale
 an ID it runs that result at ``--scale`` (default ``reduced``: the largest budget that
 fits in about two hours on a 2-core machine, so that no command starts a multi-day run
 unasked; for the fast IDs it equals ``full``), writes ``DIR/table_<ID>.md`` and prints it.
+Training goes through the study engine with its stores in ``DIR/stores/<scale>`` (Optuna,
+MLflow, checkpoints, shared by the IDs of a scale): the same command after an interrupt
+resumes there, and ``lander ui --root DIR/stores/<scale>`` browses the runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 import textwrap
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
+from cli import options
 from cli.args import output_dir
+from cli.sweep import Bars
 from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale
-from studies.reproduce.run import RUNNERS, check_wired, output_name, reproduce
+from studies.reproduce.result import RunContext
+from studies.reproduce.run import RUNNERS, check_wired, output_name, reproduce, stores_folder
 from studies.reproduce.thesis import thesis_data
+from studies.stores import check_ray_address
 
 DEFAULT_OUT = Path("runs/reproduce")
 WIDTH = 100
@@ -32,6 +36,7 @@ INDENT = 15
 def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "reproduce",
+        parents=[options.ray_address()],
         help="regenerate a thesis table beside the thesis's numbers (no ID: list them)",
     )
     p.add_argument(
@@ -53,7 +58,8 @@ def add_parser(sub: Any) -> None:
         type=output_dir,
         default=DEFAULT_OUT,
         metavar="DIR",
-        help=f"folder for table_<ID>.md (default: {DEFAULT_OUT})",
+        help=f"folder for table_<ID>.md and the stores of its runs, stores/<scale> "
+        f"(default: {DEFAULT_OUT})",
     )
     p.set_defaults(func=run)
 
@@ -130,17 +136,14 @@ def run(args: argparse.Namespace) -> int:
         return 0
     scale: Scale = args.scale
     check_wired(args.id, scale)  # before any work or any file
+    check_ray_address(args.ray_address)
     command = shlex.join(["lander", "reproduce", args.id, "--scale", scale, "--out", str(args.out)])
-    bar = tqdm(unit="step", desc=f"reproduce {args.id}", file=sys.stderr)
-
-    def progress(done: int, total: int) -> None:
-        bar.total = total
-        bar.update(done - bar.n)
-
+    bars = Bars()
+    context = RunContext(scale, stores_folder(args.out.absolute(), scale), args.ray_address, bars)
     try:
-        text, _ = reproduce(args.id, scale, command, progress)
+        text, _ = reproduce(args.id, context, command)
     finally:
-        bar.close()
+        bars.close()
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / output_name(args.id)
     path.write_text(text)

@@ -92,7 +92,7 @@ def add_parser(sub: Any) -> None:
     q.set_defaults(func=run_quickstart, spec=None, refine=None, extra_seeds=None)
 
 
-class _Bars:
+class Bars:
     """One progress bar per phase of the engine's :class:`~studies.kind.Progress`."""
 
     def __init__(self) -> None:
@@ -162,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
             "nothing to run (raise --n-trials to run more)"
         )
         return 0
-    bars = _Bars()
+    bars = Bars()
     try:
         summary = driver.run(bars)
     except SweepInterrupted as stop:
@@ -216,7 +216,7 @@ def _run_grid(args: argparse.Namespace, spec: Any) -> int:
         GridKind(spec, args.refine, extra_seeds),
         SweepOptions(tracking_uri=uri, ray_address=args.ray_address, root=args.root),
     )
-    bars = _Bars()
+    bars = Bars()
     try:  # an interrupt keeps the finished cells; it ends as any Ctrl-C does (exit 130)
         result = engine.run(bars)
     finally:

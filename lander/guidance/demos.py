@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -280,16 +280,21 @@ def make_demonstrations(
     guidance: GuidanceConfig | None = None,
     env_config: EnvConfig | None = None,
     progress: Callable[[int, int], None] | None = None,
+    initial_conditions: Sequence[int] | None = None,
 ) -> tuple[Demonstrations, pd.DataFrame, list[DemoRecord | Trajectory]]:
-    """All 33 demonstrations; returns the transitions, a per-IC statistics frame, records."""
+    """The 33 demonstrations (or those of ``initial_conditions``, indices into
+    :func:`demo_initial_conditions`); returns the transitions, a per-IC statistics frame,
+    records."""
     env_config = env_config or make_config("demonstrations", observation=observation)
     guidance = guidance or GuidanceConfig(
         gs_lim_deg=env_config.gs_lim_deg, tz_max_n=env_config.tz_max_n
     )
     records: list[DemoRecord | Trajectory] = []
     stats = []
-    ics = demo_initial_conditions()
-    for i, (r0, v0) in enumerate(ics):
+    every = demo_initial_conditions()
+    chosen = range(len(every)) if initial_conditions is None else initial_conditions
+    ics = [every[i] for i in chosen]
+    for done, (i, (r0, v0)) in enumerate(zip(chosen, ics, strict=True), 1):
         rec = make_demonstration(r0, v0, env_config, guidance)
         records.append(rec)
         if isinstance(rec, DemoRecord):
@@ -321,7 +326,7 @@ def make_demonstrations(
         else:
             stats.append({"ic": i, "status": rec.status, "message": rec.message})
         if progress is not None:
-            progress(i + 1, len(ics))
+            progress(done, len(ics))
     ok = [r for r in records if isinstance(r, DemoRecord)]
     if not ok:
         # Every one failed: the settings, not one hard initial state, are the cause (e.g. a

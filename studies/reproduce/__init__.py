@@ -8,7 +8,7 @@
 """
 
 from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale
-from studies.reproduce.result import Reproduction
+from studies.reproduce.result import Reproduction, RunContext
 from studies.reproduce.run import RUNNERS, NotWiredError, check_wired, output_name, reproduce
 from studies.reproduce.selection import RULES, Rule, best_seed
 from studies.reproduce.table import Measured, Provenance, comparison_markdown, format_value
@@ -25,6 +25,7 @@ __all__ = [
     "Provenance",
     "Reproduction",
     "Rule",
+    "RunContext",
     "Scale",
     "ThesisData",
     "ThesisTable",

@@ -9,14 +9,14 @@ deterministic, so the scale only chooses how many initial conditions run.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from lander.reward import glideslope_deg
 from lander.vocabulary import XY_POSITION
-from studies.reproduce.result import Reproduction
+from studies.reproduce.result import Reproduction, RunContext
 from studies.reproduce.table import Measured
 
 SMOKE_INITIAL_CONDITIONS = (0, 16, 32)
@@ -36,13 +36,11 @@ def _stats(values: list[float]) -> dict[str, float]:
     }
 
 
-def run_table_5_2(scale: str, progress: Callable[[int, int], None] | None = None) -> Reproduction:
+def run_table_5_2(context: RunContext) -> Reproduction:
     """Our numbers for Table 5.2 and the values its text states.
 
-    Args:
-        scale: ``full`` or ``reduced`` (all 33 initial conditions) or ``smoke``
-            (:data:`SMOKE_INITIAL_CONDITIONS`).
-        progress: called with (done, total) after each initial condition.
+    ``context.scale``: ``full`` or ``reduced`` (all 33 initial conditions) or ``smoke``
+    (:data:`SMOKE_INITIAL_CONDITIONS`). Nothing is stored: it takes under a minute.
     """
     # The optimiser (cvxpy) loads only when a table is made, not when the IDs are listed.
     from lander.config import make_config
@@ -52,12 +50,11 @@ def run_table_5_2(scale: str, progress: Callable[[int, int], None] | None = None
     env = make_config("demonstrations", observation="raw")
     guidance = GuidanceConfig(gs_lim_deg=env.gs_lim_deg, tz_max_n=env.tz_max_n)
     ics = demo_initial_conditions()
-    chosen = list(SMOKE_INITIAL_CONDITIONS) if scale == "smoke" else list(range(len(ics)))
+    chosen = list(SMOKE_INITIAL_CONDITIONS) if context.scale == "smoke" else list(range(len(ics)))
     records: list[Any] = []
     for done, i in enumerate(chosen, 1):
         records.append(make_demonstration(*ics[i], env, guidance))
-        if progress is not None:
-            progress(done, len(chosen))
+        context.report("demonstrations", done, len(chosen), "trajectory")
     ok = [r for r in records if isinstance(r, DemoRecord)]
     if not ok:
         raise RuntimeError("no demonstration could be computed: every optimisation failed")
@@ -113,4 +110,37 @@ def run_table_5_2(scale: str, progress: Callable[[int, int], None] | None = None
     return Reproduction("5.2", tuple(measured), seeds, budget, notes)
 
 
-__all__ = ["NEAR_LIMIT_DEG", "SMOKE_INITIAL_CONDITIONS", "run_table_5_2"]
+DEMO_FILE = "demos-raw.npz"
+"""The raw-state demonstration file a scale's stores hold (Tables 5.4, 6.x)."""
+
+
+def demo_file(context: RunContext) -> Path:
+    """The raw-state demonstration file of ``context``'s stores, made on first use.
+
+    The 33 demonstrations of §5.4.1 with today's defaults (those of ``lander demos
+    --state raw``); at smoke scale, those of :data:`SMOKE_INITIAL_CONDITIONS`. It is written
+    whole or not at all (a temporary file renamed), so an interrupt leaves no broken file.
+    """
+    from lander.config import make_config
+    from lander.demo_file import save_demonstrations
+    from lander.guidance import GuidanceConfig
+    from lander.guidance.demos import make_demonstrations
+
+    path = context.stores / DEMO_FILE
+    if path.is_file():
+        return path
+    env = make_config("demonstrations", observation="raw")
+    guidance = GuidanceConfig(gs_lim_deg=env.gs_lim_deg, tz_max_n=env.tz_max_n)
+    chosen = SMOKE_INITIAL_CONDITIONS if context.scale == "smoke" else None
+
+    def progress(done: int, total: int) -> None:
+        context.report("demonstrations", done, total, "trajectory")
+
+    demos, _, _ = make_demonstrations("raw", guidance, env, progress, chosen)
+    partial = path.with_suffix(".partial.npz")
+    save_demonstrations(partial, demos, env, extra={"guidance": guidance.to_dict()})
+    partial.replace(path)
+    return path
+
+
+__all__ = ["DEMO_FILE", "NEAR_LIMIT_DEG", "SMOKE_INITIAL_CONDITIONS", "demo_file", "run_table_5_2"]

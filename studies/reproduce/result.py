@@ -1,9 +1,12 @@
-"""What a reproduction runner hands back: our rows and how they were made."""
+"""What a reproduction runner is given (:class:`RunContext`) and hands back
+(:class:`Reproduction`: our rows and how they were made)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
+from studies.kind import Progress, ProgressFn
 from studies.reproduce.table import Measured
 
 
@@ -21,4 +24,24 @@ class Reproduction:
     """How the rows were made, one line each (printed under the table)."""
 
 
-__all__ = ["Reproduction"]
+@dataclass(frozen=True)
+class RunContext:
+    """What a runner is given."""
+
+    scale: str
+    """``full``, ``reduced`` or ``smoke``."""
+    stores: Path
+    """The folder of the stores of this scale (``OUT/stores/<scale>``: ``optuna.db``,
+    ``mlflow.db``, checkpoints, the demonstration file), shared by every ID at that scale,
+    each ID under experiments of its own; rerunning a command resumes from it."""
+    ray_address: str | None = None
+    """A Ray cluster to join (None: a local Ray, started only when there is work)."""
+    progress: ProgressFn | None = None
+
+    def report(self, phase: str, done: int, total: int, unit: str = "unit") -> None:
+        """Tell the progress callback, if any."""
+        if self.progress is not None:
+            self.progress(Progress(phase, done, total, unit))
+
+
+__all__ = ["Reproduction", "RunContext"]

@@ -1,24 +1,25 @@
 """Running one ID of the catalogue: its runner, the timing, the provenance, the table.
 
-A runner takes the scale and a progress callback and returns a :class:`Reproduction`.
-IDs whose work goes through the study engine get their runners once that engine's
-interface is settled; until then :func:`check_wired` refuses them in one line.
+A runner takes a :class:`RunContext` (the scale, the folder of its stores, the Ray to
+use, a progress callback) and returns a :class:`Reproduction`. Runners whose work trains
+agents run it through the study engine, with the engine's stores under
+``RunContext.stores``, so that a killed ``lander reproduce`` resumes where it stopped.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from studies.reproduce.catalogue import CATALOGUE, SCALES
 from studies.reproduce.demonstrations import run_table_5_2
 from studies.reproduce.provenance import git_commit, machine_description
-from studies.reproduce.result import Reproduction
+from studies.reproduce.result import Reproduction, RunContext
 from studies.reproduce.table import Provenance, comparison_markdown
 from studies.reproduce.thesis import thesis_data
 
-Progress = Callable[[int, int], None]
-Runner = Callable[[str, Progress | None], Reproduction]
+Runner = Callable[[RunContext], Reproduction]
 
 RUNNERS: dict[str, Runner] = {"5.2": run_table_5_2}
 """The IDs that run today."""
@@ -47,27 +48,30 @@ def output_name(result_id: str) -> str:
     return f"{'figure' if is_figure else 'table'}_{result_id}.md"
 
 
-def reproduce(
-    result_id: str, scale: str, command: str, progress: Progress | None = None
-) -> tuple[str, Reproduction]:
-    """Run ``result_id`` at ``scale`` and return its markdown beside the thesis's.
+def stores_folder(out: Path, scale: str) -> Path:
+    """Where ``lander reproduce ID --scale S --out OUT`` keeps its stores: one folder per
+    scale, shared by the IDs (Table 6.3 continues the grid of Table 6.2)."""
+    return out / "stores" / scale
+
+
+def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, Reproduction]:
+    """Run ``result_id`` at ``context.scale`` and return its markdown beside the thesis's.
 
     Args:
         result_id: an ID of :data:`CATALOGUE` with a runner.
-        scale: ``full``, ``reduced`` or ``smoke``.
+        context: the scale, stores, Ray and progress of the run.
         command: the command line that asked for it, for the provenance.
-        progress: called with (done, total) as the work advances.
 
     Returns:
         (the markdown section, our rows).
     """
-    check_wired(result_id, scale)
+    check_wired(result_id, context.scale)
     started = time.perf_counter()
-    result = RUNNERS[result_id](scale, progress)
+    result = RUNNERS[result_id](context)
     provenance = Provenance(
         command=command,
         commit=git_commit(),
-        scale=scale,
+        scale=context.scale,
         seeds=result.seeds,
         budget=result.budget,
         wall_time_s=time.perf_counter() - started,
@@ -80,9 +84,10 @@ def reproduce(
 __all__ = [
     "RUNNERS",
     "NotWiredError",
-    "Progress",
+    "RunContext",
     "Runner",
     "check_wired",
     "output_name",
     "reproduce",
+    "stores_folder",
 ]

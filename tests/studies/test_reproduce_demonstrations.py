@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from studies.reproduce.demonstrations import SMOKE_INITIAL_CONDITIONS, run_table_5_2
-from studies.reproduce.result import Reproduction
+from studies.kind import Progress
+from studies.reproduce.result import Reproduction, RunContext
 from studies.reproduce.thesis import thesis_data
 
 
 @pytest.fixture(scope="module")
-def smoke() -> Reproduction:
-    return run_table_5_2("smoke")
+def smoke(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
+    return run_table_5_2(RunContext("smoke", tmp_path_factory.mktemp("stores")))
 
 
 def test_every_number_of_table_5_2_gets_a_row_of_ours(smoke: Reproduction) -> None:
@@ -26,9 +29,13 @@ def test_every_number_of_table_5_2_gets_a_row_of_ours(smoke: Reproduction) -> No
             assert m.values["min"] <= m.values["mean"] <= m.values["max"], m.label
 
 
-def test_the_same_scale_gives_the_same_numbers(smoke: Reproduction) -> None:
+def test_the_same_scale_gives_the_same_numbers(smoke: Reproduction, tmp_path: Path) -> None:
     done: list[tuple[int, int]] = []
-    again = run_table_5_2("smoke", lambda i, n: done.append((i, n)))
+
+    def progress(p: Progress) -> None:
+        done.append((p.done, p.total))
+
+    again = run_table_5_2(RunContext("smoke", tmp_path, progress=progress))
     assert again == smoke
     total = len(SMOKE_INITIAL_CONDITIONS)
     assert done == [(i, total) for i in range(1, total + 1)]
