@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,4 +45,9 @@ class RunContext:
             self.progress(Progress(phase, done, total, unit))
 
 
-__all__ = ["Reproduction", "RunContext"]
+Runner = Callable[[RunContext], Reproduction]
+"""Runs one ID: a module-level function that every runner module registers in its
+``RUNNERS``."""
+
+
+__all__ = ["Reproduction", "RunContext", "Runner"]

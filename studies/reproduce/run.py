@@ -9,20 +9,23 @@ agents run it through the study engine, with the engine's stores under
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
 
+from studies.reproduce import eqlm_tables, eqlm_timing, training
 from studies.reproduce.catalogue import CATALOGUE, SCALES
 from studies.reproduce.demonstrations import run_table_5_2
 from studies.reproduce.provenance import git_commit, machine_description
-from studies.reproduce.result import Reproduction, RunContext
+from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.table import Provenance, comparison_markdown
 from studies.reproduce.thesis import thesis_data
 
-Runner = Callable[[RunContext], Reproduction]
-
-RUNNERS: dict[str, Runner] = {"5.2": run_table_5_2}
-"""The IDs that run today."""
+RUNNERS: dict[str, Runner] = {
+    "5.2": run_table_5_2,
+    **training.RUNNERS,
+    **eqlm_tables.RUNNERS,
+    **eqlm_timing.RUNNERS,
+}
+"""The IDs that run today, from each runner module's own ``RUNNERS``."""
 
 
 class NotWiredError(ValueError):
