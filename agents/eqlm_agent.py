@@ -170,14 +170,22 @@ class EQLMAgents:
         return h @ self.beta
 
     def targets_for(
-        self, batch: tuple[np.ndarray, ...], agent: int | None = None
+        self,
+        batch: tuple[np.ndarray, ...],
+        agent: int | None = None,
+        rows: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(H, T) of thesis §6.2 (docs/agents.md).
 
         T = Q(s, .) except T[a] = r + gamma max_a Q_target(s', a).
+
+        ``batch`` holds every agent's transitions (A, k, ...), or one agent's (k, ...) with
+        ``agent``, or those of the agents ``rows`` (len(rows), k, ...) with ``rows``.
         """
         obs, action, reward, next_obs, done = batch
-        sl = slice(None) if agent is None else slice(agent, agent + 1)
+        sl: slice | np.ndarray = slice(None) if agent is None else slice(agent, agent + 1)
+        if rows is not None:
+            sl = rows
         hidden = [p[sl] for p in self.hidden]
         o = torch.from_numpy(np.ascontiguousarray(obs, np.float32))
         no = torch.from_numpy(np.ascontiguousarray(next_obs, np.float32))
@@ -192,21 +200,48 @@ class EQLMAgents:
         np.put_along_axis(T, action[..., None].astype(np.int64), y[..., None], axis=2)
         return (H[0], T[0]) if agent is not None else (H, T)
 
-    def update(self, recent: tuple[np.ndarray, ...]) -> None:
-        """One EQLM step for every agent: recent (A, n_step, ...) + sampled memories."""
+    def update(self, recent: tuple[np.ndarray, ...], active: np.ndarray | None = None) -> None:
+        """One EQLM step: recent (A, n_step, ...) + sampled memories.
+
+        ``active`` (A booleans; None: all) picks the agents that update. The others are
+        left as they are and draw nothing from their random streams, so that an agent
+        that has flown its episodes is not changed by batch-mates that fly on.
+        """
         c = self.config
+        rows = None if active is None or active.all() else np.flatnonzero(active)
+        if rows is not None and rows.size == 0:
+            return
+        if rows is not None:
+            recent = tuple(r[rows] for r in recent)
+        rngs = self.rngs if rows is None else [self.rngs[i] for i in rows]
+        if rows is not None:
+            [r.integers(0, 5, c.k_agent) for r in self.rngs]
         parts = [recent]
         for memory, k in ((self.agent_memory, c.k_agent), (self.random_memory, c.k_random)):
             if k > 0:
-                idx = np.stack([rng.integers(0, len(memory), k) for rng in self.rngs])
+                idx = np.stack([rng.integers(0, len(memory), k) for rng in rngs])
                 parts.append(memory.take(idx))
         batch = tuple(np.concatenate([p[j] for p in parts], axis=1) for j in range(5))
-        H, T = self.targets_for(batch)
         report = UpdateReport({})
-        self.P, self.beta = eqlm_update(
-            self.P, self.beta, H, T, self.symmetric, report, inplace=True
+        if rows is None:
+            H, T = self.targets_for(batch)
+            self.P, self.beta = eqlm_update(
+                self.P, self.beta, H, T, self.symmetric, report, inplace=True
+            )
+            self.failed.update(report.failed)
+            return
+        H, T = self.targets_for(batch, rows=rows)
+        P, beta = eqlm_update(
+            np.ascontiguousarray(self.P[rows]),
+            np.ascontiguousarray(self.beta[rows]),
+            H,
+            T,
+            self.symmetric,
+            report,
+            inplace=True,
         )
-        self.failed.update(report.failed)
+        self.P[rows], self.beta[rows] = P, beta
+        self.failed.update({int(rows[i]): why for i, why in report.failed.items()})
 
 
 def run_online(
@@ -243,7 +278,9 @@ def run_online(
         obs = nxt
         if learn and len(buffer) == agents.config.n_step:
             recent = tuple(np.stack([b[j] for b in buffer], axis=1) for j in range(5))
-            agents.update(recent)
+            # Only agents still flying their episodes learn: one that is done waits
+            # unchanged for its batch-mates, as if it had flown alone.
+            agents.update(recent, active=done_count < n_episodes)
         if len(buffer) == agents.config.n_step:
             buffer = []
         for i in np.flatnonzero(info["_terminal"]).tolist():

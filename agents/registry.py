@@ -89,6 +89,28 @@ class Checkpoints:
     files: tuple[str, ...] = (CHECKPOINT_FILE, PREVIOUS_CHECKPOINT_FILE)
     """The file names a run folder's checkpoints have."""
 
+    def holds_one(self, folder: Path) -> bool:
+        """Whether ``folder`` holds a checkpoint to resume."""
+        return any((folder / name).is_file() for name in self.files)
+
+    @staticmethod
+    def differences(
+        trainer: ResumableTrainer, agent: Any, env: EnvConfig, seeds: Sequence[int], episodes: int
+    ) -> list[str]:
+        """How a stored run differs from the one asked for (empty: the same run)."""
+        problems = []
+        if trainer.config != agent:
+            diff = [k for k, v in agent.to_dict().items() if trainer.config.to_dict()[k] != v]
+            problems.append(f"hyperparameters differ ({diff})")
+        if trainer.env_config != env:
+            diff = [k for k, v in env.to_dict().items() if trainer.env_config.to_dict()[k] != v]
+            problems.append(f"environment differs ({diff})")
+        if list(trainer.seeds) != list(seeds):
+            problems.append(f"seeds differ (stored {trainer.seeds})")
+        if trainer.n_episodes != episodes:
+            problems.append(f"episodes differ (stored {trainer.n_episodes})")
+        return problems
+
 
 @dataclass(frozen=True)
 class AgentKind:

@@ -348,17 +348,7 @@ def _write_test_tables(
 def _check_same_run(
     trainer: ResumableTrainer, agent: Any, env: EnvConfig, seeds: list[int], episodes: int
 ) -> None:
-    problems = []
-    if trainer.config != agent:
-        diff = [k for k, v in agent.to_dict().items() if trainer.config.to_dict()[k] != v]
-        problems.append(f"hyperparameters differ ({diff})")
-    if trainer.env_config != env:
-        diff = [k for k, v in env.to_dict().items() if trainer.env_config.to_dict()[k] != v]
-        problems.append(f"environment differs ({diff})")
-    if trainer.seeds != seeds:
-        problems.append(f"seeds differ (stored {trainer.seeds})")
-    if trainer.n_episodes != episodes:
-        problems.append(f"episodes differ (stored {trainer.n_episodes})")
+    problems = Checkpoints.differences(trainer, agent, env, seeds, episodes)
     if problems:
         raise ValueError(
             "--resume: the stored run does not match these options: " + "; ".join(problems)

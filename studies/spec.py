@@ -80,6 +80,10 @@ class ParallelSpec(_Model):
     trials_in_flight: int = Field(2, ge=1)
     seeds_per_task: int = Field(8, ge=1)
     threads_per_task: int = Field(1, ge=1)
+    checkpoint_every_steps: int = Field(0, ge=0)
+    """0: a seed task keeps nothing until it ends (a killed one retrains from the start);
+    N: it checkpoints every N environment steps under ``ROOT/checkpoints/<study>/`` and a
+    task rerun after a kill resumes there, bit for bit (agents with checkpoints: DQN)."""
 
 
 class StudySpec(_Model):

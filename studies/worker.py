@@ -10,6 +10,9 @@ scheme (``qnetwork.pt`` in an experiment stored before the scheme tag).
 
 from __future__ import annotations
 
+import hashlib
+import json
+import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -22,7 +25,7 @@ from mlflow.entities import Metric, Param
 from mlflow.tracking import MlflowClient
 
 from agents.evaluate import evaluate
-from agents.registry import kind_of
+from agents.registry import Checkpoints, TrainOutput, kind_of
 from lander.config import EnvConfig
 from lander.demo_file import load_demonstrations
 from lander.vocabulary import (
@@ -83,6 +86,9 @@ class SeedTask:
     scheme: int = SCHEME
     """The experiment's scheme (:func:`lander.vocabulary.stored_scheme`): which name the
     seed's network artifact gets."""
+    checkpoint_dir: str | None = None
+    """Where the seeds' training checkpoints (None: none); a rerun task resumes there."""
+    checkpoint_every_steps: int = 50_000
 
 
 @dataclass
@@ -102,7 +108,10 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
     env = EnvConfig.from_dict(task.env)
     demos = load_demonstrations(task.demos) if task.demos else None
     started = _now()
-    result = kind.train(agent, env, task.seeds, task.episodes, demos)
+    if task.checkpoint_dir is not None and kind.checkpoints is not None:
+        result = _train_from_checkpoints(task, kind.checkpoints, agent, env, demos)
+    else:
+        result = kind.train(agent, env, task.seeds, task.episodes, demos)
     client = MlflowClient(task.tracking_uri)
     frame = result.episodes
     if "seed" not in frame:  # every seed diverged before its first episode ended
@@ -168,8 +177,46 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
         if seed in result.diverged:
             client.set_tag(run_id, TAG_DIVERGED, "true")
         client.set_terminated(run_id, status, end_time=_now())  # after its tests and logs
+    if task.checkpoint_dir is not None:  # every seed is logged: the checkpoints are spent
+        shutil.rmtree(task.checkpoint_dir, ignore_errors=True)
     out.seconds = time.perf_counter() - t0
     return out
+
+
+def _train_from_checkpoints(
+    task: SeedTask, checkpoints: Checkpoints, agent: Any, env: EnvConfig, demos: Any
+) -> TrainOutput:
+    """Train the seeds with checkpoints in ``task.checkpoint_dir``, resuming one there.
+
+    The folder is named after the work (:func:`checkpoint_key`), so a stored checkpoint
+    that does not match the task means a damaged store: it is refused, not overwritten.
+    """
+    folder = Path(str(task.checkpoint_dir))
+    if checkpoints.holds_one(folder):
+        trainer = checkpoints.resume(folder, demos, lambda text: None)
+        problems = Checkpoints.differences(trainer, agent, env, task.seeds, task.episodes)
+        if problems:
+            raise ValueError(f"{folder}: the checkpoint is not this task's: {'; '.join(problems)}")
+    else:
+        folder.mkdir(parents=True, exist_ok=True)
+        trainer = checkpoints.start(agent, env, task.seeds, task.episodes, demos)
+    trainer.run(checkpoint_dir=folder, checkpoint_every_steps=task.checkpoint_every_steps)
+    return checkpoints.output(trainer)
+
+
+def checkpoint_key(task: SeedTask) -> str:
+    """A name for the work of ``task``: the same agent, environment, seeds, episodes and
+    demonstration file give the same name (whichever trial number asks for it)."""
+    work = {
+        "preset": task.preset,
+        "agent": task.agent,
+        "env": task.env,
+        "seeds": task.seeds,
+        "episodes": task.episodes,
+        "demos": None if task.demos is None else Path(task.demos).name,
+    }
+    digest = hashlib.sha256(json.dumps(work, sort_keys=True).encode()).hexdigest()
+    return f"seeds-{task.seeds[0]}-{task.seeds[-1]}-{digest[:16]}"
 
 
 def _node_id() -> str:

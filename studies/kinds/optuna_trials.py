@@ -29,7 +29,7 @@ from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, ope
 from studies.losses import bootstrap_random_state, trial_loss
 from studies.spec import StudySpec
 from studies.stores import mask_url
-from studies.worker import SeedTask, SeedTaskResult, train_seed_batch
+from studies.worker import SeedTask, SeedTaskResult, checkpoint_key, train_seed_batch
 
 if TYPE_CHECKING:
     from studies.engine.context import Context
@@ -201,6 +201,13 @@ class OptunaKind(UnitKind):
                 run_params=run_params,
                 scheme=self.experiment.scheme,
             )
+            if par.checkpoint_every_steps > 0:
+                folder = ctx.root.absolute() / "checkpoints" / spec.name / checkpoint_key(task)
+                task = dataclasses.replace(
+                    task,
+                    checkpoint_dir=str(folder),
+                    checkpoint_every_steps=par.checkpoint_every_steps,
+                )
             units.append(Unit(train_seed_batch, (task,), (trial.number,), par.threads_per_task))
         return TrialJob(trial, run_id, units)
 
