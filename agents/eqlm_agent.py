@@ -214,8 +214,6 @@ class EQLMAgents:
         if rows is not None:
             recent = tuple(r[rows] for r in recent)
         rngs = self.rngs if rows is None else [self.rngs[i] for i in rows]
-        if rows is not None:
-            [r.integers(0, 5, c.k_agent) for r in self.rngs]
         parts = [recent]
         for memory, k in ((self.agent_memory, c.k_agent), (self.random_memory, c.k_random)):
             if k > 0:

@@ -33,6 +33,10 @@ if TYPE_CHECKING:
     from agents.registry import AgentKind
 
 
+PRESET_PARAM = "preset"
+"""The grid or search parameter that names a trial's hyperparameter set."""
+
+
 class SpecError(ValueError):
     """A study spec that cannot be used; the message names the file and the field."""
 
@@ -172,19 +176,24 @@ class StudySpec(_Model):
     def configs(self, params: dict[str, Any]) -> tuple[Any, EnvConfig]:
         """The agent and environment configuration of a trial with these parameters.
 
-        ``env.<field>`` parameters set environment fields, ``hidden_<n>`` layer n of kinds
-        with layer parameters, any other name the agent field of that name.
+        ``preset`` names the hyperparameter set the trial starts from (a preset of the
+        same agent kind as ``agent.preset``; default: ``agent.preset``), ``env.<field>``
+        parameters set environment fields, ``hidden_<n>`` layer n of kinds with layer
+        parameters, any other name the agent field of that name.
         """
         from agents.registry import kind_of
 
-        kind = kind_of(self.agent.preset)
+        preset = str(params.get(PRESET_PARAM, self.agent.preset))
+        kind = kind_of(preset)
         agent_over = dict(self.agent.overrides)
-        env_over = dict(PRESET_ENVIRONMENTS.get(self.agent.preset, ("nominal", {}))[1])
+        env_over = dict(PRESET_ENVIRONMENTS.get(preset, ("nominal", {}))[1])
         env_over.update(self.env.overrides)
         layers = None
         if kind.layers is not None:
-            layers = list(getattr(kind.make_config(self.agent.preset, agent_over), kind.layers))
+            layers = list(getattr(kind.make_config(preset, agent_over), kind.layers))
         for name, value in params.items():
+            if name == PRESET_PARAM:
+                continue
             if name.startswith("env."):
                 env_over[name[4:]] = value
             elif layers is not None and name.startswith("hidden_"):
@@ -197,9 +206,9 @@ class StudySpec(_Model):
         if kind.layers is not None:
             agent_over[kind.layers] = tuple(layers or ())
         if self.batch_total is not None and kind.accepts_demos:
-            k_demo = agent_over.get("k_demo", kind.make_config(self.agent.preset).k_demo)
+            k_demo = agent_over.get("k_demo", kind.make_config(preset).k_demo)
             agent_over["batch_size"] = self.batch_total - int(k_demo)
-        return kind.make_config(self.agent.preset, agent_over), make_config(
+        return kind.make_config(preset, agent_over), make_config(
             self.scenario, **env_over
         )
 
@@ -283,6 +292,11 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
     else:
         points = extreme_points(spec.search_space_in_effect())
     for name, value, params in points:
+        if name == PRESET_PARAM and value not in kind.presets:
+            raise SpecError(
+                f"{source}: {where}.{name}: the value {value!r} is not a {kind.name} preset "
+                f"(agent.preset is {spec.agent.preset!r}); allowed: {sorted(kind.presets)}"
+            )
         try:
             spec.configs(params)
         except (ConfigError, ValueError) as exc:
@@ -292,8 +306,10 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
 
 def _check_name(name: str, kind: AgentKind) -> None:
     """A ``ValueError`` unless ``name`` addresses an environment field, a layer of a kind
-    with layer parameters, or a field of the kind's config."""
+    with layer parameters, a field of the kind's config, or the preset."""
     fields = sorted(kind.config_type.model_fields)
+    if name == PRESET_PARAM:
+        return
     if name.startswith("env."):
         if name[4:] not in EnvConfig.model_fields:
             raise ValueError(
@@ -309,7 +325,9 @@ def _check_name(name: str, kind: AgentKind) -> None:
         raise ValueError(f"{name!r}: search layer sizes as hidden_1, hidden_2, ...")
     elif name not in fields:
         layers = "hidden_<n>, " if kind.layers is not None else ""
-        raise ValueError(f"{name!r}: unknown parameter; allowed: {layers}env.<field>, {fields}")
+        raise ValueError(
+            f"{name!r}: unknown parameter; allowed: {PRESET_PARAM}, {layers}env.<field>, {fields}"
+        )
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -4,7 +4,8 @@
 Each metric of each thesis column gets the thesis's row and then one row per variant of
 ours (e.g. the best seed and all seeds pooled); a check column flags a difference beyond
 the spread: our mean outside the thesis's min-max, or the thesis's mean outside our 95 %
-interval over seeds when we give one.
+interval over seeds when we give one. :func:`figure_markdown` does the same for a figure
+without numbers: the thesis's statement, our numbers, and each of its claims checked.
 """
 
 from __future__ import annotations
@@ -13,7 +14,14 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-from studies.reproduce.thesis import METRICS, STATISTICS, ThesisRow, ThesisTable, metric_label
+from studies.reproduce.thesis import (
+    METRICS,
+    STATISTICS,
+    ThesisFigure,
+    ThesisRow,
+    ThesisTable,
+    metric_label,
+)
 
 MISSING = "-"
 """What a cell shows where a side gives no number."""
@@ -209,8 +217,12 @@ def comparison_markdown(
         lines += _text_grid(table.text, in_text, with_column)
     if notes:
         lines += ["", "Notes:", "", *(f"- {note}" for note in notes)]
-    p = provenance
-    lines += [
+    lines += _provenance_lines(provenance)
+    return "\n".join(lines) + "\n"
+
+
+def _provenance_lines(p: Provenance) -> list[str]:
+    return [
         "",
         "Provenance:",
         "",
@@ -221,14 +233,70 @@ def comparison_markdown(
         f"- wall time: {p.wall_time_s:.1f} s",
         f"- machine: {p.machine}",
     ]
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One clause of a figure's statement and what our numbers say of it."""
+
+    clause: str
+    """The thesis's words."""
+    verdicts: tuple[str, ...]
+    """One per setup of ours (:attr:`FigureComparison.setups`), e.g. ``yes: 5.01 vs 0.38``."""
+
+
+@dataclass(frozen=True)
+class FigureComparison:
+    """Our side of a figure that has no numbers: a small grid of ours and the claims."""
+
+    head: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    """Our numbers, already formatted, one cell per ``head`` entry."""
+    setups: tuple[str, ...]
+    """The setups the claims were checked in (one verdict column each)."""
+    claims: tuple[Claim, ...]
+
+    def __post_init__(self) -> None:
+        if any(len(r) != len(self.head) for r in self.rows):
+            raise ValueError(f"every row needs {len(self.head)} cells: {list(self.head)}")
+        if any(len(c.verdicts) != len(self.setups) for c in self.claims):
+            raise ValueError(f"every claim needs one verdict per setup: {list(self.setups)}")
+
+
+def _line(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def figure_markdown(
+    figure: ThesisFigure,
+    ours: FigureComparison,
+    provenance: Provenance,
+    notes: Sequence[str] = (),
+) -> str:
+    """The markdown section of one figure: heading, the thesis's statement, our grid, each
+    clause of the statement beside our verdicts, notes, the provenance.
+    """
+    lines = [f"## Figure {figure.id} (thesis §{figure.section})", "", figure.caption + "."]
+    lines += ["", "The thesis gives no numbers; it states:", "", f"> {figure.statement}", ""]
+    lines += ["Ours:", "", _line(ours.head), "|" + "---|" * len(ours.head)]
+    lines += [_line(r) for r in ours.rows]
+    head = ["the thesis says", *(f"ours: {s}" for s in ours.setups)]
+    lines += ["", "Claim by claim:", "", _line(head), "|" + "---|" * len(head)]
+    lines += [_line([c.clause, *c.verdicts]) for c in ours.claims]
+    if notes:
+        lines += ["", "Notes:", "", *(f"- {note}" for note in notes)]
+    lines += _provenance_lines(provenance)
     return "\n".join(lines) + "\n"
 
 
 __all__ = [
     "MISSING",
+    "Claim",
+    "FigureComparison",
     "Measured",
     "Provenance",
     "comparison_markdown",
+    "figure_markdown",
     "format_thesis",
     "format_value",
 ]

@@ -155,3 +155,24 @@ def test_report_of_a_grid(tmp_path):
     landed = int(sum(r.data.metrics["test_landed"] for r in runs))
     assert episodes == len(runs) * spec.test_episodes
     assert f"reward hacking: {landed} of {episodes} reached r_z <= 0" in html.unescape(page)
+
+
+def test_a_cell_has_the_same_numbers_alone_as_in_a_batch(tmp_path):
+    # Batches of 4 cells, and every cell alone: the same pretraining runs and cell seeds
+    # (they do not depend on the experiment's name), so every cell must match exactly.
+    spec = load_grid_spec(bundled_spec("eqlm-grid-reduced.toml"))
+    alone = spec.model_copy(update={"name": "one-cell-per-task", "cells_per_task": 1})
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    frames = []
+    for s in (spec, alone):
+        eid = run_grid(s, uri, tmp_path)["experiment_id"]
+        mlflow.set_tracking_uri(uri)
+        cells = mlflow.search_runs([eid], "tags.`lander.kind` = 'cell'")
+        keys = ["tags.lander.pretrain", "tags.lander.init", "tags.lander.seed"]
+        metrics = sorted(c for c in cells.columns if c.startswith("metrics.test_"))
+        frames.append(cells.sort_values(keys)[keys + metrics].reset_index(drop=True))
+    assert len(frames[0]) == 8
+    assert frames[0]["metrics.test_mean_fuel_kg"].nunique() > 1  # the cells differ
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(frames[0], frames[1])

@@ -41,6 +41,40 @@ def test_configs_from_parameters():
     assert spec.seed_list == list(range(8))
 
 
+def test_a_grid_over_presets_starts_each_trial_from_its_own_set():
+    from agents.config import get_preset
+
+    spec = parse_spec(
+        {
+            "name": "t",
+            "kind": "grid",
+            "episodes": 5,
+            "agent": {"preset": "area-optimised", "overrides": {"eps_start": 0.2}},
+            "grid": {"preset": ["area-optimised", "reward-optimised"]},
+        }
+    )
+    for preset in ("area-optimised", "reward-optimised"):
+        agent, _ = spec.configs({"preset": preset})
+        assert agent == get_preset(preset, eps_start=0.2)
+    assert spec.total_trials == 2
+
+
+def test_a_grid_preset_of_another_agent_kind_is_refused():
+    data = {
+        "name": "t",
+        "kind": "grid",
+        "episodes": 5,
+        "agent": {"preset": "area-optimised"},
+        "grid": {"preset": ["reward-optimised", "ppo-gaudet"]},
+    }
+    with pytest.raises(SpecError) as err:
+        parse_spec(data, "s.toml")
+    assert str(err.value).startswith(
+        "s.toml: grid.preset: the value 'ppo-gaudet' is not a dqn preset (agent.preset is "
+        "'area-optimised'); allowed: ["
+    )
+
+
 @pytest.mark.parametrize(
     ("change", "match"),
     [
