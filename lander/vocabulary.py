@@ -174,6 +174,8 @@ EPISODE_COUNT = "episodes"
 TEST_TABLE_FILE = "test_table.md"
 LEARNING_CURVE_FILE = "learning_curve.png"
 #: Prefix of a run's per-episode metric histories (``episode_return``, ``episode_steps``).
+PARAM_PREFIX = "param."
+"""A trial run's MLflow params: its search or grid parameters under this prefix."""
 EPISODE_PREFIX = "episode_"
 #: A diverged seed run's metric: the episode at which its values stopped being finite.
 DIVERGED_AT = "diverged_at_episode"

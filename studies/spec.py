@@ -186,7 +186,12 @@ class StudySpec(_Model):
         preset = str(params.get(PRESET_PARAM, self.agent.preset))
         kind = kind_of(preset)
         agent_over = dict(self.agent.overrides)
-        env_over = dict(PRESET_ENVIRONMENTS.get(preset, ("nominal", {}))[1])
+        home, preset_env = PRESET_ENVIRONMENTS.get(preset, ("nominal", {}))
+        if self.env.scenario is not None and self.env.scenario != home:
+            # Another scenario keeps its own environment (its thrust, its action table):
+            # only the state the preset's network reads carries over.
+            preset_env = {k: v for k, v in preset_env.items() if k == "observation"}
+        env_over = dict(preset_env)
         env_over.update(self.env.overrides)
         layers = None
         if kind.layers is not None:

@@ -18,6 +18,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from lander.vocabulary import (
     LOSS,
+    PARAM_PREFIX,
     RUN_TRIAL,
     SEED_LOSS_PREFIX,
     TAG_FAIL_REASON,
@@ -60,7 +61,7 @@ def open_trial_run(
     )
     run_id = str(run.info.run_id)
     logged = {
-        **{f"param.{k}": v for k, v in params.items()},
+        **{f"{PARAM_PREFIX}{k}": v for k, v in params.items()},
         **{f"agent.{k}": v for k, v in agent.items()},
         "env.scenario": spec.scenario,
         "episodes": spec.episodes,

@@ -11,10 +11,10 @@ agent the thesis's rule picks (never by its test) and shows it beside all seeds 
 
 from __future__ import annotations
 
-import math
 import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,14 +22,16 @@ import pandas as pd
 
 from lander.vocabulary import (
     CURVE_FILE,
+    PARAM_PREFIX,
+    RUN_SEED,
+    RUN_TRIAL,
+    TAG_FAIL_REASON,
     TAG_KIND,
     TAG_PARENT,
     TAG_SEED,
     TERMINAL_METRICS,
     TEST_FILE,
-    RUN_SEED,
 )
-from studies.reproduce.budget import Work
 from studies.reproduce.catalogue import CATALOGUE
 from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.selection import Rule, best_seed
@@ -39,25 +41,45 @@ CHECKPOINT_EVERY_STEPS = 100_000
 """Environment steps between the checkpoints of a seed task (a few minutes of work)."""
 CPUS = 2
 """The seeds of a trial are split into this many batched tasks (this machine's cores)."""
+APPENDIX_A_TEST_STATE: dict[str, Any] = {
+    "init_distribution": "normal",
+    "init_position_mean_m": [1000.0, 1000.0, 2500.0],
+    "init_position_std_m": 0.0,
+    "init_velocity_mean_mps": [-60.0, 30.0, -90.0],
+    "init_velocity_std_mps": 0.0,
+    "init_mass_mean_kg": 2000.0,
+    "init_mass_std_kg": 0.0,
+}
+"""§A.3 tests from one fixed initial state, with the disturbances only."""
 CI_SEED = 0
 """The bootstrap of the pooled row's interval uses this generator seed (reproducible)."""
 
 
 @dataclass(frozen=True)
-class Column:
-    """One thesis column: a configuration trained over seeds and tested."""
+class TableSetup:
+    """How a table's thesis columns become the trials of one grid study."""
 
-    name: str
-    """The thesis's heading (``reward-optimised``, ``k_demo = 26``)."""
+    result_id: str
     preset: str
-    rule: Rule
-    agent: Mapping[str, Any] = field(default_factory=dict)
-    """Overrides of the preset's hyperparameters."""
+    """The study's base preset (the first column's, when the columns are presets)."""
+    key: str
+    """The grid parameter that tells the columns apart (``preset``, ``k_demo``, ...)."""
+    columns: Mapping[str, Any]
+    """Thesis column -> the value of ``key`` that makes it."""
+    env: Mapping[str, Any] = field(default_factory=dict)
+    """``scenario`` and environment overrides (``observation`` among them)."""
+    extra: Mapping[str, Any] = field(default_factory=dict)
+    """More spec fields (``batch_total``, ``test_env``, ``agent``)."""
+    demos: bool = False
+    """Trains with the scale's raw-state demonstration file."""
+    seeds_per_task: int = 8
+    """Seeds batched in one task (8: DQN's batching plateau; 1 for PPO)."""
+    metrics: tuple[str, ...] = TERMINAL_METRICS
 
 
 @dataclass(frozen=True)
 class Trained:
-    """What a column's seeds left in MLflow."""
+    """What a trial's seeds left in MLflow."""
 
     returns: dict[int, np.ndarray]
     """Seed -> its training returns, episode by episode (diverged seeds absent)."""
@@ -66,67 +88,57 @@ class Trained:
     diverged: tuple[int, ...] = ()
 
 
-def _study_name(result_id: str, column: Column) -> str:
-    slug = "".join(c if c.isalnum() else "-" for c in column.name).strip("-")
-    return f"reproduce-{result_id}-{slug}"
-
-
-def _spec(
-    name: str,
-    column: Column,
-    env: Mapping[str, Any],
-    seeds: int,
-    episodes: int,
-    test_episodes: int,
-    extra: Mapping[str, Any],
-) -> dict[str, Any]:
-    """A one-point grid spec: the column's configuration, its seeds and tests."""
-    scenario = env.get("scenario")
-    overrides = {k: v for k, v in env.items() if k != "scenario"}
-    observation = overrides.pop("observation", "shaped")
+def study_spec(setup: TableSetup, scale: str, demos: str | None) -> dict[str, Any]:
+    """The grid spec of ``setup`` at ``scale``: one trial per column, side by side."""
+    entry = CATALOGUE[setup.result_id]
+    work = entry.work[scale][0]  # type: ignore[index]
+    seeds, episodes, tests = (
+        work.count("seeds"),
+        work.count("episodes"),
+        work.count("test episodes"),
+    )
+    rule = next(iter(entry.selection.values()))
+    env = dict(setup.env)
+    scenario = env.pop("scenario", None)
     spec: dict[str, Any] = {
-        "name": name,
+        "name": f"reproduce-{setup.result_id}-{scale}",
         "kind": "grid",
         "seeds": seeds,
         "episodes": episodes,
-        "test_episodes": test_episodes,
-        "loss": column.rule.loss,
-        "loss_last_n": column.rule.last_n,
-        "agent": {"preset": column.preset, "overrides": dict(column.agent)},
-        "env": {"overrides": overrides, **({"scenario": scenario} if scenario else {})},
-        # the one grid point names the state the agent sees, so the trial's params say it
-        "grid": {"env.observation": [observation]},
+        "test_episodes": tests,
+        # the study's value follows the first column's rule; each column's agent is picked
+        # by its own rule from the curves below, whatever the study's value says
+        "loss": rule.loss or "reward",
+        "loss_last_n": rule.last_n,
+        "agent": {"preset": setup.preset, **dict(setup.extra.get("agent", {}))},
+        "env": {"overrides": env, **({"scenario": scenario} if scenario else {})},
+        "grid": {setup.key: list(setup.columns.values())},
         "parallel": {
-            "trials_in_flight": 1,
-            "seeds_per_task": math.ceil(seeds / CPUS),
+            "trials_in_flight": min(len(setup.columns), CPUS),
+            "seeds_per_task": min(setup.seeds_per_task, seeds),
             "threads_per_task": 1,
             "checkpoint_every_steps": CHECKPOINT_EVERY_STEPS,
         },
-        **extra,
+        **{k: v for k, v in setup.extra.items() if k != "agent"},
     }
+    if demos is not None:
+        spec["demos"] = demos
     return spec
 
 
-def train_column(
-    context: RunContext,
-    result_id: str,
-    column: Column,
-    env: Mapping[str, Any],
-    work: Work,
-    extra: Mapping[str, Any] | None = None,
-) -> Trained:
-    """Train and test ``column`` as ``work`` says (resuming what ran), read it back."""
+def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
+    """Train and test every column of ``setup`` (resuming what ran); read them back."""
     from studies.engine import StudyDriver, SweepOptions
+    from studies.reproduce.demonstrations import demo_file
     from studies.spec import parse_spec
     from studies.stores import default_storage, default_tracking_uri
 
-    name = _study_name(result_id, column)
-    spec = parse_spec(
-        _spec(name, column, env, work.seeds, work.episodes, work.test_episodes, extra or {}),
-        f"reproduce {result_id}",
-    )
     root = context.stores
     root.mkdir(parents=True, exist_ok=True)
+    demos = str(demo_file(context)) if setup.demos else None
+    spec = parse_spec(
+        study_spec(setup, context.scale, demos), f"lander reproduce {setup.result_id}"
+    )
     options = SweepOptions(
         storage=default_storage(root),
         tracking_uri=default_tracking_uri(root),
@@ -136,11 +148,17 @@ def train_column(
     driver = StudyDriver(spec, options)
     if not driver.trials.nothing_to_run():
         driver.run(context.progress)
-    return _read_back(options.tracking_uri or "", name)
+    by_value = _read_back(default_tracking_uri(root), spec.name, setup.key)
+    missing = [c for c, v in setup.columns.items() if str(v) not in by_value]
+    if missing:
+        reasons = _fail_reasons(default_tracking_uri(root), spec.name)
+        why = f": {reasons[0]}" if reasons else "; rerun the same command to resume"
+        raise RuntimeError(f"study {spec.name!r}: no finished trial for {missing}{why}")
+    return {column: by_value[str(value)] for column, value in setup.columns.items()}
 
 
-def _read_back(tracking_uri: str, name: str) -> Trained:
-    """The seeds of the study's finished trial: curves and test episodes, from MLflow."""
+def _read_back(tracking_uri: str, name: str, key: str) -> dict[str, Trained]:
+    """Every finished trial's seeds, keyed by the trial's value of ``key``."""
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri)
@@ -149,33 +167,61 @@ def _read_back(tracking_uri: str, name: str) -> Trained:
         raise RuntimeError(f"experiment {name!r} is missing after its study ran")
     eid = experiment.experiment_id
     parents = client.search_runs(
-        [eid], "tags.`lander.kind` = 'trial' and attributes.status = 'FINISHED'"
+        [eid], f"tags.`{TAG_KIND}` = '{RUN_TRIAL}' and attributes.status = 'FINISHED'"
     )
-    if not parents:
-        raise RuntimeError(f"study {name!r} has no finished trial (see its MLflow runs)")
-    parent = parents[0].info.run_id
+    out: dict[str, Trained] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for parent in parents:
+            value = parent.data.params.get(f"{PARAM_PREFIX}{key}")
+            if value is None or value in out:
+                continue
+            out[value] = _seeds_of(client, eid, parent.info.run_id, tmp)
+    return out
+
+
+def _fail_reasons(tracking_uri: str, name: str) -> list[str]:
+    """Why the study's failed trials failed, as their runs record it."""
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(tracking_uri)
+    experiment = client.get_experiment_by_name(name)
+    if experiment is None:
+        return []
+    failed = client.search_runs([experiment.experiment_id], f"tags.`{TAG_KIND}` = '{RUN_TRIAL}'")
+    return sorted({r.data.tags[TAG_FAIL_REASON] for r in failed if TAG_FAIL_REASON in r.data.tags})
+
+
+def _seeds_of(client: Any, eid: str, parent: str, tmp: str) -> Trained:
     query = f"tags.`{TAG_PARENT}` = '{parent}' and tags.`{TAG_KIND}` = '{RUN_SEED}'"
     returns: dict[int, np.ndarray] = {}
     tests: dict[int, pd.DataFrame] = {}
     diverged: list[int] = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for run in client.search_runs([eid], query, max_results=10_000):
-            seed = int(run.data.tags[TAG_SEED])
-            if run.info.status != "FINISHED":
-                diverged.append(seed)
-                continue
-            curve = pd.read_parquet(client.download_artifacts(run.info.run_id, CURVE_FILE, tmp))
-            returns[seed] = curve["return"].to_numpy(dtype=np.float64)
-            tests[seed] = pd.read_parquet(
-                client.download_artifacts(run.info.run_id, TEST_FILE, tmp)
-            )
-    return Trained(dict(sorted(returns.items())), dict(sorted(tests.items())), tuple(sorted(diverged)))
+    for run in client.search_runs([eid], query, max_results=10_000):
+        seed = int(run.data.tags[TAG_SEED])
+        if run.info.status != "FINISHED":
+            diverged.append(seed)
+            continue
+        folder = Path(tmp) / run.info.run_id
+        folder.mkdir()
+        curve = pd.read_parquet(client.download_artifacts(run.info.run_id, CURVE_FILE, str(folder)))
+        returns[seed] = curve["return"].to_numpy(dtype=np.float64)
+        tests[seed] = pd.read_parquet(
+            client.download_artifacts(run.info.run_id, TEST_FILE, str(folder))
+        )
+    return Trained(
+        dict(sorted(returns.items())), dict(sorted(tests.items())), tuple(sorted(diverged))
+    )
 
 
 def _stats(values: pd.Series) -> dict[str, float]:
     x = values.to_numpy(dtype=np.float64)
     # population std (ddof = 0), as lander.stats' terminal tables use
-    return {"mean": float(x.mean()), "min": float(x.min()), "max": float(x.max()), "std": float(x.std())}
+    return {
+        "mean": float(x.mean()),
+        "min": float(x.min()),
+        "max": float(x.max()),
+        "std": float(x.std()),
+    }
 
 
 def _mean_ci(per_seed: Sequence[float]) -> tuple[float, float] | None:
@@ -189,56 +235,122 @@ def _mean_ci(per_seed: Sequence[float]) -> tuple[float, float] | None:
 
 
 def column_rows(
-    column: Column, trained: Trained, metrics: Sequence[str] = TERMINAL_METRICS
-) -> list[Measured]:
-    """The chosen seed's rows and the pooled rows of every metric of one column."""
+    column: str, rule: Rule, trained: Trained, metrics: Sequence[str] = TERMINAL_METRICS
+) -> tuple[int, list[Measured]]:
+    """The seed ``rule`` picks and the rows of every metric of one column: that seed's
+    test episodes, then all seeds' pooled (with the 95 % interval of the seed means)."""
     if not trained.returns:
-        raise RuntimeError(f"{column.name}: every seed diverged; nothing to test")
-    best = best_seed(trained.returns, column.rule)
+        raise RuntimeError(f"{column}: every seed diverged; nothing to test")
+    best = best_seed(trained.returns, rule)
     pooled = pd.concat(list(trained.tests.values()), ignore_index=True)
-    n = len(trained.tests)
     rows = []
     for metric in metrics:
-        rows.append(
-            Measured(metric, _stats(trained.tests[best][metric]), f"ours: seed {best}", column.name)
-        )
         per_seed = [float(t[metric].astype(float).mean()) for t in trained.tests.values()]
-        rows.append(
-            Measured(metric, _stats(pooled[metric]), f"ours: {n} seeds pooled", column.name, _mean_ci(per_seed))
-        )
-    return rows
+        rows += [
+            Measured(metric, _stats(trained.tests[best][metric]), f"ours: seed {best}", column),
+            Measured(
+                metric,
+                _stats(pooled[metric]),
+                f"ours: {len(trained.tests)} seeds pooled",
+                column,
+                _mean_ci(per_seed),
+            ),
+        ]
+    return best, rows
 
 
-def _columns_table(
-    result_id: str,
-    columns: Sequence[Column],
-    env: Mapping[str, Any],
-    extra: Mapping[str, Any] | None = None,
-    metrics: Sequence[str] = TERMINAL_METRICS,
-) -> Runner:
-    """A runner for a table of trained columns (one work of the catalogue per column)."""
+def _landing_counts(result_id: str, column: str, best: int, trained: Trained) -> list[Measured]:
+    """The counts of landed and never-landed test episodes the thesis states in its text
+    (Table 5.4, Table A.3), for the chosen seed."""
+    from studies.reproduce.thesis import thesis_data
+
+    wanted = {r.metric for r in thesis_data().table(result_id).text if r.column == column}
+    landed = trained.tests[best]["landed"].astype(bool)
+    counts = {"landed": int(landed.sum()), "not_landed": int((~landed).sum())}
+    label = f"ours: seed {best}, of {len(landed)}"
+    return [Measured(m, {"count": counts[m]}, label, column) for m in sorted(wanted & set(counts))]
+
+
+def table_runner(setup: TableSetup) -> Runner:
+    """The runner of a table of trained columns."""
 
     def run(context: RunContext) -> Reproduction:
-        works = CATALOGUE[result_id].work[context.scale]  # type: ignore[index]
+        entry = CATALOGUE[setup.result_id]
+        trained = train_columns(context, setup)
         measured: list[Measured] = []
         notes: list[str] = []
-        for column, work in zip(columns, works, strict=True):
-            trained = train_column(context, result_id, column, env, work, extra)
-            measured += column_rows(column, trained, metrics)
-            best = best_seed(trained.returns, column.rule)
-            notes.append(f"{column.name}: seed {best} is {column.rule.text}.")
-            if trained.diverged:
-                notes.append(f"{column.name}: seeds {list(trained.diverged)} diverged (not pooled).")
-        work = works[0]
-        seeds = f"0-{work.seeds - 1} per column"
-        budget = f"{work.seeds} seeds x {work.episodes} episodes, {work.test_episodes} test episodes per seed"
-        return Reproduction(result_id, tuple(measured), seeds, budget, tuple(notes))
+        for column, result in trained.items():
+            rule = entry.selection.get(column, entry.selection.get(""))
+            assert rule is not None, f"{setup.result_id}: no selection rule for {column!r}"
+            best, rows = column_rows(column, rule, result, setup.metrics)
+            measured += rows + _landing_counts(entry.id, column, best, result)
+            notes.append(f"{column or 'the agent'}: seed {best} is {rule.text}.")
+            if result.diverged:
+                notes.append(f"{column}: seeds {list(result.diverged)} diverged (not pooled).")
+        work = entry.work[context.scale][0]  # type: ignore[index]
+        seeds = f"0-{work.count('seeds') - 1}" + (" per column" if len(trained) > 1 else "")
+        budget = (
+            f"{work.count('seeds')} seeds x {work.count('episodes')} training episodes, "
+            f"{work.count('test episodes')} test episodes per seed"
+        )
+        return Reproduction(setup.result_id, tuple(measured), seeds, budget, tuple(notes))
 
     return run
 
 
-RUNNERS: dict[str, Runner] = {}
+SETUPS: tuple[TableSetup, ...] = (
+    TableSetup(
+        "4.4",
+        "area-optimised",
+        "preset",
+        {"area-optimised": "area-optimised", "reward-optimised": "reward-optimised"},
+        {"observation": "shaped"},
+    ),
+    TableSetup(
+        "4.7",
+        "raw-area",
+        "preset",
+        {"area-optimised": "raw-area", "reward-optimised": "raw-reward"},
+        {"observation": "raw"},
+    ),
+    TableSetup(
+        "5.4",
+        "raw-reward",
+        "k_demo",
+        {"k_demo = 0": 0, "k_demo = 26": 26},
+        {"scenario": "demonstrations", "observation": "raw"},
+        {"batch_total": 104},
+        demos=True,
+    ),
+    TableSetup(
+        "A.3",
+        "raw-reward",
+        "env.target_velocity_profile",
+        {"": "polynomial"},
+        {"scenario": "appendix-a"},
+        {"test_env": APPENDIX_A_TEST_STATE},
+    ),
+    TableSetup(
+        "4.5",
+        "ppo-gaudet",
+        "preset",
+        {"PPO": "ppo-gaudet"},
+        seeds_per_task=1,
+    ),
+)
+
+
+RUNNERS: dict[str, Runner] = {s.result_id: table_runner(s) for s in SETUPS}
 """The IDs this module runs."""
 
 
-__all__ = ["RUNNERS", "Column", "Trained", "column_rows", "train_column"]
+__all__ = [
+    "RUNNERS",
+    "SETUPS",
+    "TableSetup",
+    "Trained",
+    "column_rows",
+    "study_spec",
+    "table_runner",
+    "train_columns",
+]

@@ -59,6 +59,19 @@ def test_a_grid_over_presets_starts_each_trial_from_its_own_set():
     assert spec.total_trials == 2
 
 
+@pytest.mark.parametrize("name", ["kdemo-grid.toml", "appendix-a.toml"])
+def test_a_spec_in_another_scenario_keeps_that_scenarios_thrust(name):
+    """The raw-reward preset was tuned with 11 kN lateral thrust in chapter 4; the chapter-5
+    and Appendix-A scenarios define their own (the demonstration file's action table)."""
+    from lander.config import make_config
+
+    spec = load_spec(bundled_spec(name))
+    _, env = spec.configs({})
+    scenario = make_config(spec.scenario)
+    assert env.tmax_xy_n == scenario.tmax_xy_n != 11_000.0
+    assert env.observation == "raw"
+
+
 def test_a_grid_preset_of_another_agent_kind_is_refused():
     data = {
         "name": "t",
