@@ -110,7 +110,9 @@ def test_a_rerun_trains_nothing_and_gives_the_same_numbers(
     first = (out / "table_4.4.md").read_text()
     db = out / "stores" / "smoke" / "mlflow.db"
     client = MlflowClient(f"sqlite:///{db}")
-    eid = client.get_experiment_by_name("reproduce-4.4-smoke").experiment_id
+    experiment = client.get_experiment_by_name("reproduce-4.4-smoke")
+    assert experiment is not None
+    eid = experiment.experiment_id
     before = sorted(r.info.run_id for r in client.search_runs([eid]))
     assert run_main(argv, capsys).code == 0
     again = (out / "table_4.4.md").read_text()
@@ -131,7 +133,9 @@ def test_the_chosen_seed_follows_the_thesis_rule_not_the_test(
     out, _ = table_4_4
     written = (out / "table_4.4.md").read_text()
     client = MlflowClient(f"sqlite:///{out / 'stores' / 'smoke' / 'mlflow.db'}")
-    eid = client.get_experiment_by_name("reproduce-4.4-smoke").experiment_id
+    experiment = client.get_experiment_by_name("reproduce-4.4-smoke")
+    assert experiment is not None
+    eid = experiment.experiment_id
     rules = {"area-optimised": "area", "reward-optimised": "reward"}
     for column, loss in rules.items():
         curves = {}
