@@ -23,6 +23,11 @@ class Reproduction:
     """What ran, e.g. ``33 of the 33 initial conditions``."""
     notes: tuple[str, ...] = ()
     """How the rows were made, one line each (printed under the table)."""
+    preamble: str = ""
+    """Markdown shown before the test table (the hyperparameters a search chose)."""
+    heading: str | None = None
+    """The section's heading, when the section is not ``table_id``'s own (Table 4.3's
+    section shows the chosen agents' tests beside Table 4.4)."""
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from lander.vocabulary import (
     TAG_KIND,
     TAG_PARENT,
     TAG_SEED,
+    TAG_TRIAL,
     TERMINAL_METRICS,
     TEST_FILE,
 )
@@ -148,7 +149,7 @@ def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
     driver = StudyDriver(spec, options)
     if not driver.trials.nothing_to_run():
         driver.run(context.progress)
-    by_value = _read_back(default_tracking_uri(root), spec.name, setup.key)
+    by_value = read_trials(default_tracking_uri(root), spec.name, setup.key)
     missing = [c for c, v in setup.columns.items() if str(v) not in by_value]
     if missing:
         reasons = _fail_reasons(default_tracking_uri(root), spec.name)
@@ -157,8 +158,9 @@ def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
     return {column: by_value[str(value)] for column, value in setup.columns.items()}
 
 
-def _read_back(tracking_uri: str, name: str, key: str) -> dict[str, Trained]:
-    """Every finished trial's seeds, keyed by the trial's value of ``key``."""
+def read_trials(tracking_uri: str, name: str, key: str | None = None) -> dict[str, Trained]:
+    """Every finished trial's seeds, keyed by the trial's value of the parameter ``key``
+    (None: by trial number)."""
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri)
@@ -172,7 +174,11 @@ def _read_back(tracking_uri: str, name: str, key: str) -> dict[str, Trained]:
     out: dict[str, Trained] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for parent in parents:
-            value = parent.data.params.get(f"{PARAM_PREFIX}{key}")
+            value = (
+                parent.data.tags[TAG_TRIAL]
+                if key is None
+                else parent.data.params.get(f"{PARAM_PREFIX}{key}")
+            )
             if value is None or value in out:
                 continue
             out[value] = _seeds_of(client, eid, parent.info.run_id, tmp)
@@ -350,6 +356,7 @@ __all__ = [
     "TableSetup",
     "Trained",
     "column_rows",
+    "read_trials",
     "study_spec",
     "table_runner",
     "train_columns",
