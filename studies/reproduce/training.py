@@ -11,6 +11,7 @@ agent the thesis's rule picks (never by its test) and shows it beside all seeds 
 
 from __future__ import annotations
 
+import os
 import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -163,6 +164,8 @@ def read_trials(tracking_uri: str, name: str, key: str | None = None) -> dict[st
     (None: by trial number)."""
     from mlflow.tracking import MlflowClient
 
+    # one small artifact per seed: MLflow's per-download progress bar would flood stderr
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     client = MlflowClient(tracking_uri)
     experiment = client.get_experiment_by_name(name)
     if experiment is None:
