@@ -11,17 +11,18 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from studies.reproduce import eqlm_tables, eqlm_timing, training
+from studies.reproduce import eqlm_tables, eqlm_timing, searches, training
 from studies.reproduce.catalogue import CATALOGUE, SCALES
 from studies.reproduce.demonstrations import run_table_5_2
 from studies.reproduce.provenance import git_commit, machine_description
 from studies.reproduce.result import Reproduction, RunContext, Runner
-from studies.reproduce.table import Provenance, comparison_markdown
+from studies.reproduce.table import Provenance, comparison_markdown, figure_markdown
 from studies.reproduce.thesis import thesis_data
 
 RUNNERS: dict[str, Runner] = {
     "5.2": run_table_5_2,
     **training.RUNNERS,
+    **searches.RUNNERS,
     **eqlm_tables.RUNNERS,
     **eqlm_timing.RUNNERS,
 }
@@ -45,10 +46,14 @@ def check_wired(result_id: str, scale: str) -> None:
         )
 
 
+def is_figure(result_id: str) -> bool:
+    """Whether ``result_id`` is a figure of the thesis (a statement, no numbers)."""
+    return any(f.id == result_id for f in thesis_data().figures)
+
+
 def output_name(result_id: str) -> str:
     """The file an ID's table is written to: ``table_5.2.md`` (``figure_6.10.md``)."""
-    is_figure = any(f.id == result_id for f in thesis_data().figures)
-    return f"{'figure' if is_figure else 'table'}_{result_id}.md"
+    return f"{'figure' if is_figure(result_id) else 'table'}_{result_id}.md"
 
 
 def stores_folder(out: Path, scale: str) -> Path:
@@ -66,7 +71,10 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
         command: the command line that asked for it, for the provenance.
 
     Returns:
-        (the markdown section, our rows).
+        (the markdown section, our rows). A figure's runner returns a
+        :class:`~studies.reproduce.eqlm_timing.FigureReproduction`, written by
+        :func:`figure_markdown` beside the thesis's statement; a table's rows are written
+        by :func:`comparison_markdown` beside the thesis's table.
     """
     check_wired(result_id, context.scale)
     started = time.perf_counter()
@@ -80,8 +88,18 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
         wall_time_s=time.perf_counter() - started,
         machine=machine_description(),
     )
+    if is_figure(result.table_id):
+        if not isinstance(result, eqlm_timing.FigureReproduction):
+            raise TypeError(f"the runner of figure {result.table_id} returned no figure")
+        figure = thesis_data().figure(result.table_id)
+        return figure_markdown(figure, result.figure, provenance, result.notes), result
     table = thesis_data().table(result.table_id)
-    return comparison_markdown(table, result.measured, provenance, result.notes), result
+    text = comparison_markdown(table, result.measured, provenance, result.notes)
+    if result.heading is not None:  # a section of its own that shows another table's tests
+        _, body = text.split("\n", 1)
+        tested = f"The chosen agents tested, beside the thesis's Table {table.id}:"
+        text = f"## {result.heading}\n\n{result.preamble}\n\n{tested}\n{body}"
+    return text, result
 
 
 __all__ = [
@@ -90,6 +108,7 @@ __all__ = [
     "RunContext",
     "Runner",
     "check_wired",
+    "is_figure",
     "output_name",
     "reproduce",
     "stores_folder",

@@ -85,10 +85,10 @@ def test_table_5_2_at_smoke_scale_has_the_thesis_column_of_the_data(
         (["reproduce", "9.9"], "argument ID: invalid choice: '9.9' (choose from '4.3', '4.4'"),
         (["reproduce", "5.2", "--scale", "huge"], "argument --scale: invalid choice: 'huge'"),
         (
-            ["reproduce", "4.4"],
-            "4.4 is not wired yet (it needs the study engine); wired so far: 5.2",
+            ["reproduce", "4.4", "--ray-address", "not-an-address"],
+            "--ray-address 'not-an-address': expected HOST:PORT, ray://HOST:PORT, auto or local",
         ),
-        (["reproduce", "6.10", "--scale", "smoke"], "6.10 is not wired yet"),
+        (["reproduce", "4.4", "--ray-address", "127.0.0.1:1"], "cannot be reached"),
         (["reproduce", "5.2", "--out", "a-file"], "a-file exists and is not a folder"),
     ],
 )
