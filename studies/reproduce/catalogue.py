@@ -103,13 +103,82 @@ def _search(
         notes=(
             "The thesis does not say how many evaluations its searches ran; full uses the "
             "specs' 100 trials.",
-            f"The chosen trial's seeds are tested as in Table {after}.",
+            f"The chosen trial is trained again on its seeds (one trial more than the "
+            f"search) and every seed tested as in Table {after}; TPE takes over from random "
+            "sampling after half the trials (at most the specs' 10).",
         ),
     )
 
 
-def _eqlm_test(what: str, test: int, descents: int = 0) -> Work:
-    return eqlm(what, (("test episodes", test),), test, descents)
+ONE_AGENT_STEPS_PER_S = 450.0
+"""Steps/s of one EQLM agent updating alone (Tables 6.4-6.8 fly the carried-on agent on its
+own: its episodes follow one another), measured on this 2-core machine while busy."""
+
+
+def _one_agent(what: str, counts: tuple[tuple[str, int], ...], episodes: int, solves: int) -> Work:
+    """One EQLM agent flying ``episodes`` episodes of 371 steps on one core, and
+    ``solves`` optimal-control problems (10 m descents, open-loop flights)."""
+    return fixed(what, counts, episodes * 371 / ONE_AGENT_STEPS_PER_S + solves * 0.25)
+
+
+def _table_6_4(replay: int, test: int, runs: int) -> tuple[Work, ...]:
+    return (
+        _one_agent(
+            f"carried-on EQLM agent: {replay} training episodes replayed, then tested",
+            (("test episodes", test),),
+            replay + test,
+            0,
+        ),
+        eqlm(
+            f"{runs} pretrained networks, fixed weights",
+            (("test episodes", test),),
+            runs * test // 8,
+        ),
+    )
+
+
+def _table_6_5(replay: int, test: int, ics: int, repeats: int) -> tuple[Work, ...]:
+    return (
+        _one_agent(
+            "carried-on EQLM agent + 10 m optimal descent",
+            (("test episodes", test),),
+            replay + test,
+            test,
+        ),
+        fixed(
+            f"open-loop optimal flights: {ics} initial states x {repeats}",
+            (("test episodes", ics * repeats),),
+            ics * repeats * 0.25,
+        ),
+    )
+
+
+def _table_6_7(replay: int, seeds: int, n_ep: int, test: int) -> tuple[Work, ...]:
+    return tuple(
+        _one_agent(
+            f"lander changed-env kind, {mode}: the carried-on agent x {seeds} seeds",
+            (("seeds", seeds), ("online episodes", n), ("test episodes", test)),
+            replay + seeds * (n + test) // 4,
+            0,
+        )
+        for mode, n in (("offline", 0), (f"N_ep = {n_ep}", n_ep))
+    )
+
+
+def _table_6_8(replay: int, seeds: int, n_ep: int, test: int, loops: int) -> tuple[Work, ...]:
+    return (
+        _one_agent(
+            f"lander changed-env --terminal-descent, N_ep = {n_ep}: carried-on agent x {seeds}",
+            (("seeds", seeds), ("online episodes", n_ep), ("test episodes", test)),
+            replay + seeds * (n_ep + test) // 4,
+            seeds * test,
+        ),
+        fixed(
+            "open-loop optimal flights, Table 6.6's initial states",
+            (("test episodes", loops),),
+            loops * 0.25,
+        ),
+    )
 
 
 CATALOGUE: dict[str, Entry] = {
@@ -207,6 +276,7 @@ CATALOGUE: dict[str, Entry] = {
             "Table 6.2: the Pareto front of the 8 x 8 x 8 EQLM grid",
             _scales(
                 (
+                    fixed("the 33 raw-state demonstrations", (("initial conditions", 33),), 25),
                     dqn(
                         "pretraining preset, disturbed, with demonstrations",
                         8,
@@ -222,6 +292,7 @@ CATALOGUE: dict[str, Entry] = {
                     ),
                 ),
                 (
+                    fixed("the 33 raw-state demonstrations", (("initial conditions", 33),), 25),
                     dqn(
                         "pretraining preset, disturbed, with demonstrations",
                         4,
@@ -231,23 +302,27 @@ CATALOGUE: dict[str, Entry] = {
                         371,
                     ),
                     eqlm(
-                        "eqlm-grid.toml cells (4 pretraining x 2 inits x 4 seeds)",
+                        "lander sweep studies/specs/reproduce-6-reduced.toml: cells "
+                        "(4 pretraining x 2 inits x 4 seeds)",
                         (("cells", 32), ("EQLM episodes", 250), ("test episodes", 500)),
                         32 * 750,
                     ),
                 ),
                 (
+                    fixed("3 raw-state demonstrations", (("initial conditions", 3),), 4),
                     fixed(
-                        "lander sweep studies/specs/eqlm-grid-reduced.toml",
-                        (("cells", 8), ("test episodes", 2)),
+                        "lander sweep studies/specs/reproduce-6-smoke.toml",
+                        (("pretraining runs", 2), ("cells", 8), ("test episodes", 2)),
                         15,
                     ),
                 ),
             ),
             {"": RULES["pareto"]},
-            after=("5.2",),
             notes=(
-                "Pretraining needs the raw-state demonstration file (lander demos --state raw).",
+                "Pretraining makes the raw-state demonstration file in the stores first "
+                "(as lander demos --state raw).",
+                "The IDs 6.2-6.8 of a scale share one experiment, reproduce-6-<scale>; each "
+                "runs (or resumes) the IDs it builds on.",
             ),
             in_sequence=True,
         ),
@@ -264,105 +339,80 @@ CATALOGUE: dict[str, Entry] = {
                 ),
                 (
                     eqlm(
-                        "eqlm-grid.toml --refine P,I --extra-seeds 8",
+                        "reproduce-6-reduced.toml --refine P,I --extra-seeds 8",
                         (("seeds", 8), ("EQLM episodes", 250), ("test episodes", 500)),
                         8 * 750,
                     ),
                 ),
                 (
                     eqlm(
-                        "eqlm-grid-reduced.toml --refine P,I --extra-seeds 1",
-                        (("seeds", 1), ("EQLM episodes", 2), ("test episodes", 2)),
-                        4,
+                        "reproduce-6-smoke.toml --refine P,I --extra-seeds 2",
+                        (("seeds", 2), ("EQLM episodes", 2), ("test episodes", 2)),
+                        8,
                     ),
                 ),
             ),
             {"": RULES["pareto"]},
             after=("6.2",),
+            notes=("The front of the new seeds only: the thesis's 32 were new ones.",),
         ),
         Entry(
             "6.4",
             "Table 6.4: the pretrained agent against the chosen EQLM agent",
-            _scales(
-                (_eqlm_test("pretrained (fixed) and EQLM (online) agents", 5000),),
-                (_eqlm_test("pretrained (fixed) and EQLM (online) agents", 5000),),
-                (_eqlm_test("pretrained (fixed) and EQLM (online) agents", 5),),
-            ),
+            _scales(_table_6_4(500, 5000, 8), _table_6_4(250, 5000, 4), _table_6_4(2, 3, 2)),
             {"pretrained": RULES["last-100"], "EQLM updates": RULES["carried"]},
             after=("6.3",),
-            notes=("Fresh test episodes, not those the Pareto selection saw.",),
+            notes=(
+                "Fresh test episodes, not those the Pareto selection saw; every pretrained "
+                "network flies the same ones with fixed weights.",
+                "Pretrained: the run with the best last-100 training return (as the thesis's "
+                "Figure 6.4), and every run pooled.",
+            ),
         ),
         Entry(
             "6.5",
             "Table 6.5: EQLM + 10 m optimal descent against open-loop optimal flights",
             _scales(
-                (_eqlm_test("EQLM agent + descent; 33 initial states x 100", 5000, 5000 + 33),),
-                (_eqlm_test("EQLM agent + descent; 33 initial states x 100", 5000, 5000 + 33),),
-                (_eqlm_test("EQLM agent + descent; 2 initial states x 2", 5, 5 + 2),),
+                _table_6_5(500, 5000, 33, 100),
+                _table_6_5(250, 5000, 33, 10),
+                _table_6_5(2, 3, 2, 1),
             ),
             {
                 "EQLM updates + 10 m descent": RULES["carried"],
                 "full optimal trajectories": RULES["none"],
             },
             after=("6.3",),
+            notes=("Reduced flies each of the 33 initial states 10 times, not 100.",),
         ),
         Entry(
             "6.7",
             "Table 6.7: offline against online EQLM updates in the changed environment",
             _scales(
-                (
-                    eqlm(
-                        "lander changed-env (N_ep = 64)",
-                        (("seeds", 10), ("test episodes", 500)),
-                        10 * (64 + 500) + 5000,
-                    ),
-                ),
-                (
-                    eqlm(
-                        "lander changed-env (N_ep = 64)",
-                        (("seeds", 10), ("test episodes", 500)),
-                        10 * (64 + 500) + 5000,
-                    ),
-                ),
-                (eqlm("lander changed-env (N_ep = 2)", (("seeds", 1), ("test episodes", 2)), 6),),
+                _table_6_7(500, 10, 64, 500),
+                _table_6_7(250, 10, 64, 500),
+                _table_6_7(2, 2, 2, 2),
             ),
             {"": RULES["carried"]},
             after=("6.3",),
+            notes=(
+                "The carried-on agent after its offline EQLM episodes, forked into the "
+                "changed-environment kind's update seeds.",
+            ),
         ),
         Entry(
             "6.8",
             "Table 6.8: the changed environment with the 10 m descent, against open loop",
             _scales(
-                (
-                    eqlm(
-                        "lander changed-env --terminal-descent (N_ep = 64)",
-                        (("seeds", 10), ("test episodes", 500)),
-                        10 * 564,
-                        5000 + 33,
-                    ),
-                ),
-                (
-                    eqlm(
-                        "lander changed-env --terminal-descent (N_ep = 64)",
-                        (("seeds", 10), ("test episodes", 500)),
-                        10 * 564,
-                        5000 + 33,
-                    ),
-                ),
-                (
-                    eqlm(
-                        "lander changed-env --terminal-descent (N_ep = 2)",
-                        (("seeds", 1), ("test episodes", 2)),
-                        4,
-                        4,
-                    ),
-                ),
+                _table_6_8(500, 10, 64, 500, 3300),
+                _table_6_8(250, 10, 64, 500, 330),
+                _table_6_8(2, 2, 2, 2, 2),
             ),
             {
                 "EQLM updates + 10 m descent": RULES["carried"],
                 "full optimal trajectories": RULES["none"],
             },
             after=("6.3",),
+            notes=("Reduced flies 330 open-loop flights, not 3300.",),
         ),
         Entry(
             "6.9",
@@ -373,17 +423,26 @@ CATALOGUE: dict[str, Entry] = {
                 (fixed("EQLM updates of the Table 6.1 network, k = 40", (("updates", 20),), 1),),
             ),
             {"": RULES["none"]},
-            notes=("The thesis does not say over how many updates; we time 500 (Figure 6.11).",),
+            notes=(
+                "The thesis does not say over how many updates; we time 500 (Figure 6.11).",
+                "Each count is timed three ways: the agent's update in the regularised and the "
+                "Eq. 6.5 form, and the RLS step alone. A timing: no Ray, MLflow or stores.",
+            ),
         ),
         Entry(
             "6.10",
             "Figure 6.10: output-weight change, EQLM against RMSprop (compared in words)",
             _scales(
-                (fixed("weight-change runs", (("runs", 8), ("updates", 100)), 60),),
-                (fixed("weight-change runs", (("runs", 8), ("updates", 100)), 60),),
-                (fixed("weight-change runs", (("runs", 2), ("updates", 10)), 8),),
+                (fixed("weight-change runs", (("runs", 8), ("updates", 100)), 30),),
+                (fixed("weight-change runs", (("runs", 8), ("updates", 100)), 30),),
+                (fixed("weight-change runs", (("runs", 2), ("updates", 10)), 5),),
             ),
             {"": RULES["none"]},
+            notes=(
+                "EQLM against RMSprop at 1e-5 and 1e-4 on the output layer alone, from the "
+                "Eq. 6.5 start (the thesis's) and the Eq. 2.32 start (the project's default).",
+                "A fixed computation: no Ray, MLflow or stores; the curves go to a PNG.",
+            ),
         ),
         Entry(
             "A.3",

@@ -157,6 +157,7 @@ def test_report_of_a_grid(tmp_path):
     assert f"reward hacking: {landed} of {episodes} reached r_z <= 0" in html.unescape(page)
 
 
+@pytest.mark.slow  # two reduced grids: about 45 s on 2 busy cores
 def test_a_cell_has_the_same_numbers_alone_as_in_a_batch(tmp_path):
     # Batches of 4 cells, and every cell alone: the same pretraining runs and cell seeds
     # (they do not depend on the experiment's name), so every cell must match exactly.

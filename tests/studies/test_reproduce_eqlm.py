@@ -1,0 +1,59 @@
+"""Tables 6.2-6.8: the rules that carry an agent on, and the rebuilt agent is the grid's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from studies.reproduce.eqlm_tables import choose_pair, choose_seed
+
+Z = "mean_z_velocity_mps"
+
+
+def _front(rows: list[tuple[int, int, int, float]]) -> pd.DataFrame:
+    return pd.DataFrame(rows, columns=["pretrain", "init", "seed", Z])
+
+
+def test_the_pair_with_most_front_members_is_carried_on() -> None:
+    # (1, 0) has two members like (0, 0), and the lower z-velocity; (0, 1) the lowest
+    # z-velocity of all but one member only.
+    front = _front([(0, 0, 0, 2.0), (0, 0, 1, 3.0), (1, 0, 4, 1.5), (1, 0, 5, 9.0), (0, 1, 2, 0.1)])
+    assert choose_pair(front) == (1, 0)
+    # a tie on both counts goes to the lowest pair
+    tie = _front([(2, 1, 0, 1.0), (2, 0, 0, 1.0)])
+    assert choose_pair(tie) == (2, 0)
+
+
+def test_the_member_with_the_lowest_mean_z_velocity_is_carried_on() -> None:
+    front = _front([(0, 1, 8, 2.0), (0, 1, 9, 1.2), (0, 1, 10, 1.9)])
+    assert choose_seed(front) == 9
+    assert choose_seed(_front([(0, 1, 12, 1.0), (0, 1, 11, 1.0)])) == 11
+
+
+@pytest.mark.slow  # a smoke grid and two flights: about 35 s on 2 busy cores
+@pytest.mark.usefixtures("local_ray")
+def test_the_rebuilt_agent_flies_its_grid_cell_exactly(tmp_path: Path) -> None:
+    # The grid flies its cells in batches of 4; Tables 6.4-6.8 rebuild the carried-on
+    # agent alone. Flying the cell's own test episodes again must give its stored numbers.
+    from studies.eqlm_grid import summarise
+    from studies.kinds.eqlm_grid import GridKind
+    from studies.reproduce.eqlm_flights import fly_chosen
+    from studies.reproduce.eqlm_tables import grid_of
+    from studies.reproduce.result import RunContext
+
+    grid = grid_of(RunContext("smoke", tmp_path / "stores"))
+    assert grid.spec.cells_per_task > 1
+    grid.run(GridKind(grid.spec))
+    cells = grid.cells()
+    seeds, runs = grid.seeds(), grid.pretrain_runs()
+    for p, i, s in [(0, 1, 1), (1, 0, 0)]:
+        cell = seeds.cell(p, i, s)
+        args = (grid.spec.model_dump(), grid.uri, runs[p], seeds.replay_sample(p), cell)
+        frame = fly_chosen(*args, cell.test_env, grid.spec.test_episodes, False)
+        flown = summarise(frame.drop(columns=["agent", "episode"]))
+        row = cells[(cells.pretrain == p) & (cells.init == i) & (cells.seed == s)]
+        assert len(row) == 1
+        stored = row.iloc[0]
+        assert {k: stored[k] for k in flown} == flown
