@@ -178,7 +178,8 @@ def run(args: argparse.Namespace) -> int:
     name, root = summary.study_name, args.root
     at_storage = _store_option("--storage", storage, default_storage(root), root)
     at_tracking = _store_option("--tracking-uri", tracking, default_tracking_uri(root), root)
-    print(f"\nstudy {name!r}: {summary.finished} trials finished")
+    pruned = f" ({summary.pruned} of them pruned)" if summary.pruned else ""
+    print(f"\nstudy {name!r}: {summary.finished} trials finished{pruned}")
     if summary.best_value is not None:
         print(f"best loss {summary.best_value:.4f} with {summary.best_params}")
     print(f"Optuna storage: {mask_url(summary.storage)}")

@@ -88,6 +88,10 @@ class Unit:
     """The trials whose results this unit carries: several (a population, a batch of
     cells), one, or a part of one (one of a trial's seed batches)."""
     num_cpus: float = 1.0
+    paced: bool = False
+    """A streaming unit that waits at each report until the driver has read it, so that
+    a cancel reaches it between two reports (in its computation or at a report), never
+    while it records what it did after its last one."""
 
     @property
     def streaming(self) -> bool:
@@ -173,6 +177,11 @@ class UnitKind(BaseKind):
     def on_report(self, unit: Unit, report: Any) -> bool:
         """A report a streaming unit yielded; return True to cancel the unit."""
         return False
+
+    def to_cancel(self) -> list[Unit]:
+        """Other units in flight to cancel now (e.g. the rest of a pruned trial); the
+        engine asks after every report and every ended unit, and cancels each once."""
+        return []
 
     @abstractmethod
     def on_done(self, unit: Unit, outcome: Outcome) -> None:

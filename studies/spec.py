@@ -90,6 +90,27 @@ class ParallelSpec(_Model):
     task rerun after a kill resumes there, bit for bit (agents with checkpoints: DQN)."""
 
 
+class PrunerSpec(BaseModel):
+    """``[pruner]``: off (``none``) by default; see :mod:`studies.pruning`."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    type: Literal["median", "percentile", "successive-halving", "hyperband", "wilcoxon", "none"] = (
+        "none"
+    )
+    report_every: int = Field(100, ge=1)
+    """Episodes between a seed task's reports (learning-curve pruners)."""
+
+    @property
+    def arguments(self) -> dict[str, Any]:
+        """The Optuna pruner's own arguments (the table's other keys)."""
+        return dict(self.model_extra or {})
+
+    @property
+    def active(self) -> bool:
+        return self.type != "none"
+
+
 class StudySpec(_Model):
     name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")
     kind: Literal["tpe", "grid"]
@@ -118,6 +139,7 @@ class StudySpec(_Model):
     sampler: SamplerSpec = SamplerSpec()
     bootstrap: BootstrapSpec = BootstrapSpec()
     parallel: ParallelSpec = ParallelSpec()
+    pruner: PrunerSpec = PrunerSpec()
     storage: str | None = None
     tracking_uri: str | None = None
 
@@ -213,9 +235,7 @@ class StudySpec(_Model):
         if self.batch_total is not None and kind.accepts_demos:
             k_demo = agent_over.get("k_demo", kind.make_config(preset).k_demo)
             agent_over["batch_size"] = self.batch_total - int(k_demo)
-        return kind.make_config(preset, agent_over), make_config(
-            self.scenario, **env_over
-        )
+        return kind.make_config(preset, agent_over), make_config(self.scenario, **env_over)
 
     def fingerprint(self) -> dict[str, Any]:
         """What must not change between runs of one stored study: everything that changes
@@ -237,7 +257,16 @@ class StudySpec(_Model):
             "batch_total": self.batch_total,
             "demos": None if self.demos is None else Path(self.demos).name,
         }
+        if self.pruner.active:  # which trials complete depends on it (absent: none)
+            data["pruner"] = self.pruner.model_dump()
         return dict(json.loads(json.dumps(data)))
+
+    def make_pruner(self) -> Any:
+        """The spec's Optuna pruner (``NopPruner`` for ``none``)."""
+        from studies.pruning import make_pruner
+
+        p = self.pruner
+        return make_pruner(p.type, p.arguments, p.report_every, self.episodes)
 
 
 def format_validation_errors(path: str, exc: ValidationError) -> str:
@@ -267,6 +296,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         check_env_id(spec.agent.preset, spec.env.id)
     except AgentConfigError as exc:
         raise SpecError(f"{source}: env.id: {exc}") from None
+    _check_pruner(spec, kind, source)
     if spec.search_space_fn is not None and spec.search_space_fn != kind.search_space_name:
         raise SpecError(
             f"{source}: search_space_fn: {spec.search_space_fn!r} is not registered for "
@@ -307,6 +337,37 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         except (ConfigError, ValueError) as exc:
             raise SpecError(f"{source}: {where}.{name}: the value {value!r}: {exc}") from None
     return spec
+
+
+def _check_pruner(spec: StudySpec, kind: AgentKind, source: str) -> None:
+    """A pruner the spec can use: its arguments, its reports, the agent's stepping."""
+    p = spec.pruner
+    if not p.active:
+        if p.arguments:
+            raise SpecError(
+                f"{source}: pruner: {sorted(p.arguments)} given to no pruner (type = 'none'); "
+                "allowed: set type"
+            )
+        return
+    try:
+        spec.make_pruner()
+    except ValueError as exc:
+        raise SpecError(f"{source}: pruner: {exc}") from None
+    if p.type == "wilcoxon":
+        raise SpecError(
+            f"{source}: pruner.type: 'wilcoxon' (seed waves) is not available yet; "
+            "allowed: median, percentile, successive-halving, hyperband, none"
+        )
+    if p.report_every > spec.episodes:
+        raise SpecError(
+            f"{source}: pruner.report_every: {p.report_every} is more than the "
+            f"{spec.episodes} episodes of a trial; allowed: 1 to {spec.episodes}"
+        )
+    if kind.checkpoints is None:
+        raise SpecError(
+            f"{source}: pruner: the {kind.name} agent trains in one piece and cannot report "
+            "its learning curve; allowed: type = 'none' for it"
+        )
 
 
 def _check_name(name: str, kind: AgentKind) -> None:

@@ -15,6 +15,7 @@ import json
 import shutil
 import tempfile
 import time
+from collections.abc import Generator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,7 @@ from lander.vocabulary import (
     TAG_KIND,
     TAG_NODE,
     TAG_PARENT,
+    TAG_PRUNED,
     TAG_SEED,
     TAG_STUDY,
     TAG_TRIAL,
@@ -59,6 +61,8 @@ from studies.losses import seed_loss
 MLFLOW_BATCH = 1000
 #: ... and at most 100 params.
 MLFLOW_PARAMS_BATCH = 100
+#: Training steps between the checks of a reporting task (a few episodes of every seed).
+REPORT_STRETCH_STEPS = 1000
 
 
 @dataclass
@@ -102,16 +106,147 @@ class SeedTaskResult:
 def train_seed_batch(task: SeedTask) -> SeedTaskResult:
     """Train ``task.seeds`` together, log each seed as an MLflow child run, return losses."""
     t0 = time.perf_counter()
-    torch.set_num_threads(task.threads)
-    kind = kind_of(task.preset)
-    agent = kind.config_from_dict(task.agent)
-    env = EnvConfig.from_dict(task.env)
-    demos = load_demonstrations(task.demos) if task.demos else None
+    kind, agent, env, demos = _setup(task)
     started = _now()
     if task.checkpoint_dir is not None and kind.checkpoints is not None:
         result = _train_from_checkpoints(task, kind.checkpoints, agent, env, demos)
     else:
         result = kind.train(agent, env, task.seeds, task.episodes, demos)
+    return _record(task, kind, env, result, started, t0)
+
+
+@dataclass(frozen=True)
+class CurveReport:
+    """What a reporting seed task yields every ``report_every`` episodes (for pruning)."""
+
+    episodes: int
+    """Every seed of the task that has not diverged has finished this many episodes."""
+    seed_losses: dict[int, float]
+    """Seed -> the study's loss on its learning curve up to ``episodes``."""
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    """The curve rows (seed, episode, return, ...) of the episodes after the previous
+    report's count up to ``episodes``, so that the driver can record a cancelled task's
+    curves as far as its reports went."""
+
+
+def train_seed_batch_reporting(
+    task: SeedTask, report_every: int
+) -> Generator[CurveReport, None, SeedTaskResult]:
+    """:func:`train_seed_batch` that yields a :class:`CurveReport` every ``report_every``
+    episodes (a Ray streaming task: the driver prunes on them and may cancel it).
+
+    Needs an agent kind with a resumable trainer (it trains in short stretches). It logs
+    nothing to MLflow until it has trained to the end: a cancel (run it paced, see
+    :attr:`studies.kind.Unit.paced`) lands in training or at a report, and the driver
+    records the curves the reports carried (:func:`record_partial`).
+    """
+    t0 = time.perf_counter()
+    kind, agent, env, demos = _setup(task)
+    checkpoints = kind.checkpoints
+    if checkpoints is None:
+        raise ValueError(f"the {kind.name} agent cannot report learning curves (no stepping)")
+    started = _now()
+    trainer = _trainer(task, checkpoints, agent, env, demos)
+    folder = task.checkpoint_dir
+    milestone = report_every
+    saved_at = trainer.global_step
+    sent = dict.fromkeys(task.seeds, 0)  # per seed: the last episode a report carried
+    while True:
+        counts, returns = _curves(trainer)
+        live = [s for s in task.seeds if s not in trainer.diverged]
+        while (
+            live and milestone <= task.episodes and all(counts.get(s, 0) >= milestone for s in live)
+        ):
+            losses = {
+                s: seed_loss(returns[s][:milestone], task.loss, task.loss_last_n) for s in live
+            }
+            rows = [
+                dict(r)
+                for r in trainer.rows
+                if sent[int(r["seed"])] < int(r["episode"]) <= milestone
+            ]
+            sent = dict.fromkeys(task.seeds, milestone)
+            yield CurveReport(milestone, losses, rows)
+            milestone += report_every
+        if trainer.finished:
+            break
+        trainer.run(max_steps=REPORT_STRETCH_STEPS)
+        every = task.checkpoint_every_steps
+        if folder is not None and trainer.global_step // every > saved_at // every:
+            trainer.save_checkpoint(folder)
+            saved_at = trainer.global_step
+    if folder is not None:
+        trainer.save_checkpoint(folder)
+    return _record(task, kind, env, checkpoints.output(trainer), started, t0)
+
+
+def _setup(task: SeedTask) -> tuple[Any, Any, EnvConfig, Any]:
+    """The task's agent kind, agent and environment configs and demonstrations."""
+    torch.set_num_threads(task.threads)
+    kind = kind_of(task.preset)
+    agent = kind.config_from_dict(task.agent)
+    env = EnvConfig.from_dict(task.env)
+    demos = load_demonstrations(task.demos) if task.demos else None
+    return kind, agent, env, demos
+
+
+def _curves(trainer: Any) -> tuple[dict[int, int], dict[int, list[float]]]:
+    """Per seed: finished episodes and their returns, in order."""
+    returns: dict[int, list[float]] = {}
+    for row in trainer.rows:
+        returns.setdefault(int(row["seed"]), []).append(float(row["return"]))
+    return {s: len(r) for s, r in returns.items()}, returns
+
+
+def _seed_run(client: MlflowClient, task: SeedTask, seed: int, started: int) -> str:
+    run = client.create_run(
+        task.experiment_id,
+        run_name=f"trial-{task.trial}-seed-{seed}",
+        start_time=started,  # the seeds train together: the batch's training time
+        tags={
+            TAG_PARENT: task.parent_run_id,
+            TAG_STUDY: task.study,
+            TAG_TRIAL: str(task.trial),
+            TAG_SEED: str(seed),
+            TAG_KIND: RUN_SEED,
+            TAG_NODE: _node_id(),
+        },
+    )
+    return str(run.info.run_id)
+
+
+def _log_params_and_metrics(
+    client: MlflowClient, run_id: str, task: SeedTask, seed: int, metrics: list[Metric]
+) -> None:
+    run_params = {**task.run_params, "seed": str(seed), "episodes": str(task.episodes)}
+    params = [Param(k, v) for k, v in run_params.items()]
+    for start in range(0, len(params), MLFLOW_PARAMS_BATCH):
+        client.log_batch(run_id, params=params[start : start + MLFLOW_PARAMS_BATCH])
+    for start in range(0, len(metrics), MLFLOW_BATCH):
+        client.log_batch(run_id, metrics=metrics[start : start + MLFLOW_BATCH])
+
+
+def record_partial(task: SeedTask, rows: list[dict[str, Any]]) -> None:
+    """A cancelled task's seeds as seed runs tagged pruned (status KILLED), each with its
+    learning curve so far (``rows``: the curve rows its reports carried). The driver calls
+    it: the cancelled task itself never writes."""
+    from agents.dqn import curve_frame
+
+    client = MlflowClient(task.tracking_uri)
+    frame = curve_frame(rows)
+    started = _now()
+    for seed in task.seeds:
+        run_id = _seed_run(client, task, seed, started)
+        curve = frame[frame.seed == seed] if "seed" in frame else frame
+        _log_params_and_metrics(client, run_id, task, seed, _curve_metrics(curve))
+        client.set_tag(run_id, TAG_PRUNED, "true")
+        client.set_terminated(run_id, "KILLED", end_time=_now())
+
+
+def _record(
+    task: SeedTask, kind: Any, env: EnvConfig, result: TrainOutput, started: int, t0: float
+) -> SeedTaskResult:
+    """Test the trained seeds if asked and log each as an MLflow child run."""
     client = MlflowClient(task.tracking_uri)
     frame = result.episodes
     if "seed" not in frame:  # every seed diverged before its first episode ended
@@ -120,20 +255,7 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
     extra: dict[str, dict[str, Any]] = {}
     for i, seed in enumerate(task.seeds):
         curve = frame[frame.seed == seed]
-        run = client.create_run(
-            task.experiment_id,
-            run_name=f"trial-{task.trial}-seed-{seed}",
-            start_time=started,  # the seeds train together: the batch's training time
-            tags={
-                TAG_PARENT: task.parent_run_id,
-                TAG_STUDY: task.study,
-                TAG_TRIAL: str(task.trial),
-                TAG_SEED: str(seed),
-                TAG_KIND: RUN_SEED,
-                TAG_NODE: _node_id(),
-            },
-        )
-        run_id = run.info.run_id
+        run_id = _seed_run(client, task, seed, started)
         metrics = _curve_metrics(curve)
         if seed in result.diverged:
             out.diverged[seed] = result.diverged[seed]
@@ -159,12 +281,7 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
                     ),
                     TEST_TABLE_FILE: test_table_markdown(table, seed, task.test_episodes),
                 }
-        run_params = {**task.run_params, "seed": str(seed), "episodes": str(task.episodes)}
-        params = [Param(k, v) for k, v in run_params.items()]
-        for start in range(0, len(params), MLFLOW_PARAMS_BATCH):
-            client.log_batch(run_id, params=params[start : start + MLFLOW_PARAMS_BATCH])
-        for start in range(0, len(metrics), MLFLOW_BATCH):
-            client.log_batch(run_id, metrics=metrics[start : start + MLFLOW_BATCH])
+        _log_params_and_metrics(client, run_id, task, seed, metrics)
         _log_artifacts(
             client,
             run_id,
@@ -183,24 +300,34 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
     return out
 
 
-def _train_from_checkpoints(
+def _trainer(
     task: SeedTask, checkpoints: Checkpoints, agent: Any, env: EnvConfig, demos: Any
-) -> TrainOutput:
-    """Train the seeds with checkpoints in ``task.checkpoint_dir``, resuming one there.
-
-    The folder is named after the work (:func:`checkpoint_key`), so a stored checkpoint
-    that does not match the task means a damaged store: it is refused, not overwritten.
-    """
-    folder = Path(str(task.checkpoint_dir))
+) -> Any:
+    """A trainer for the task: resumed from ``task.checkpoint_dir`` if one is stored there,
+    else new. The folder is named after the work (:func:`checkpoint_key`), so a stored
+    checkpoint that does not match the task means a damaged store: refused, not
+    overwritten."""
+    if task.checkpoint_dir is None:
+        return checkpoints.start(agent, env, task.seeds, task.episodes, demos)
+    folder = Path(task.checkpoint_dir)
     if checkpoints.holds_one(folder):
         trainer = checkpoints.resume(folder, demos, lambda text: None)
         problems = Checkpoints.differences(trainer, agent, env, task.seeds, task.episodes)
         if problems:
             raise ValueError(f"{folder}: the checkpoint is not this task's: {'; '.join(problems)}")
-    else:
-        folder.mkdir(parents=True, exist_ok=True)
-        trainer = checkpoints.start(agent, env, task.seeds, task.episodes, demos)
-    trainer.run(checkpoint_dir=folder, checkpoint_every_steps=task.checkpoint_every_steps)
+        return trainer
+    folder.mkdir(parents=True, exist_ok=True)
+    return checkpoints.start(agent, env, task.seeds, task.episodes, demos)
+
+
+def _train_from_checkpoints(
+    task: SeedTask, checkpoints: Checkpoints, agent: Any, env: EnvConfig, demos: Any
+) -> TrainOutput:
+    """Train the seeds with checkpoints in ``task.checkpoint_dir`` (see :func:`_trainer`)."""
+    trainer = _trainer(task, checkpoints, agent, env, demos)
+    trainer.run(
+        checkpoint_dir=task.checkpoint_dir, checkpoint_every_steps=task.checkpoint_every_steps
+    )
     return checkpoints.output(trainer)
 
 

@@ -177,6 +177,15 @@ class Engine:
         elif not running.cancel_asked and kind.on_report(running.unit, got.value):
             running.cancel_asked = True
             self.launcher.cancel(ref, force=False)  # stops at its next step; ``finally`` runs
+        self._cancel_asked(kind)
+
+    def _cancel_asked(self, kind: UnitKind) -> None:
+        """Cancel the units in flight the kind names in :meth:`UnitKind.to_cancel`."""
+        wanted = {id(u) for u in kind.to_cancel()}
+        for ref, running in self.running.items():
+            if id(running.unit) in wanted and not running.cancel_asked:
+                running.cancel_asked = True
+                self.launcher.cancel(ref, force=False)
 
     def _end(self, kind: UnitKind, ref: Any, running: _Running, outcome: Outcome) -> None:
         del self.running[ref]
@@ -184,6 +193,7 @@ class Engine:
             error = None if _is_cancel(outcome.error) else outcome.error
             outcome = Outcome(value=outcome.value, error=error, cancelled=True)
         kind.on_done(running.unit, outcome)
+        self._cancel_asked(kind)
 
     def _cancel_all(self) -> None:
         """Kill the tasks of every unit in flight (the driver is stopping)."""

@@ -85,23 +85,28 @@ class Launcher:
     them."""
 
     def __init__(self) -> None:
-        self._remotes: dict[tuple[Any, float], Any] = {}
+        self._remotes: dict[tuple[Any, float, bool], Any] = {}
 
-    def _remote(self, fn: Callable[..., Any], num_cpus: float, streaming: bool) -> Any:
+    def _remote(
+        self, fn: Callable[..., Any], num_cpus: float, streaming: bool, paced: bool = False
+    ) -> Any:
         import ray
 
-        key = (_stream if streaming else fn, num_cpus)
+        key = (_stream if streaming else fn, num_cpus, paced)
         if key not in self._remotes:
             options: dict[str, Any] = {"num_cpus": num_cpus, "max_retries": 0}
             if streaming:
                 options["num_returns"] = "streaming"
+            if paced:  # the generator waits at a yield until the driver took the item
+                options["_generator_backpressure_num_objects"] = 1
             self._remotes[key] = ray.remote(**options)(key[0])
         return self._remotes[key]
 
     def submit(self, unit: Unit) -> Any:
         """Start ``unit``; returns its ObjectRef (an ObjectRefGenerator if it streams)."""
         if unit.streaming:
-            return self._remote(unit.fn, unit.num_cpus, True).remote(unit.fn, *unit.args)
+            remote = self._remote(unit.fn, unit.num_cpus, True, unit.paced)
+            return remote.remote(unit.fn, *unit.args)
         return self._remote(unit.fn, unit.num_cpus, False).remote(*unit.args)
 
     @staticmethod

@@ -72,7 +72,11 @@ def load_study(spec: StudySpec, storage: Any, storage_url: str) -> optuna.Study:
     metric = f"loss_{spec.loss}_ci_high"
     if spec.name not in names:
         study = optuna.create_study(
-            study_name=spec.name, storage=storage, sampler=make_sampler(spec), direction="minimize"
+            study_name=spec.name,
+            storage=storage,
+            sampler=make_sampler(spec),
+            pruner=spec.make_pruner(),
+            direction="minimize",
         )
         _set_metric_name(study, metric)
         study.set_user_attr(FINGERPRINT_ATTR, fingerprint)
@@ -82,7 +86,10 @@ def load_study(spec: StudySpec, storage: Any, storage_url: str) -> optuna.Study:
         optuna.load_study(study_name=spec.name, storage=storage).get_trials(deepcopy=False)
     )
     study = optuna.load_study(
-        study_name=spec.name, storage=storage, sampler=make_sampler(spec, stored_trials)
+        study_name=spec.name,
+        storage=storage,
+        sampler=make_sampler(spec, stored_trials),
+        pruner=spec.make_pruner(),
     )
     check_free(study)  # before anything is written
     stored = study.user_attrs.get(FINGERPRINT_ATTR)
@@ -115,12 +122,12 @@ def tell(study: optuna.Study, trial: optuna.Trial | int, **kwargs: Any) -> Froze
 
 
 def counted(trials: list[FrozenTrial]) -> list[FrozenTrial]:
-    """Trials that count: complete, or failed for a reason of their own (not interrupted,
-    not a re-asked duplicate configuration)."""
+    """Trials that count: complete, pruned, or failed for a reason of their own (not
+    interrupted, not a re-asked duplicate configuration)."""
     return [
         t
         for t in trials
-        if t.state == TrialState.COMPLETE
+        if t.state in (TrialState.COMPLETE, TrialState.PRUNED)
         or (
             t.state == TrialState.FAIL
             and not t.user_attrs.get("interrupted")

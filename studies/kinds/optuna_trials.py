@@ -22,6 +22,7 @@ import optuna
 from optuna.exceptions import UpdateFinishedTrialError
 from optuna.trial import FrozenTrial, TrialState
 
+from lander.vocabulary import TAG_PARENT, TAG_PRUNED
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
 from studies.kinds.optuna_study import ask_new, counted, grid_done, load_study, tell
@@ -29,7 +30,15 @@ from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, ope
 from studies.losses import bootstrap_random_state, trial_loss
 from studies.spec import StudySpec
 from studies.stores import mask_url
-from studies.worker import SeedTask, SeedTaskResult, checkpoint_key, train_seed_batch
+from studies.worker import (
+    CurveReport,
+    SeedTask,
+    SeedTaskResult,
+    checkpoint_key,
+    record_partial,
+    train_seed_batch,
+    train_seed_batch_reporting,
+)
 
 if TYPE_CHECKING:
     from studies.engine.context import Context
@@ -46,6 +55,8 @@ class SweepSummary:
     best_params: dict[str, Any] = field(default_factory=dict)
     stopped: str | None = None
     """Why the study ended before its trial count (e.g. no unseen configuration left)."""
+    pruned: int = 0
+    """Of the trials that count, how many the pruner stopped."""
 
 
 @dataclass
@@ -58,6 +69,14 @@ class TrialJob:
     results: list[SeedTaskResult] = field(default_factory=list)
     error: str | None = None
     refs: list[Any] = field(default_factory=list)
+    reports: dict[int, dict[int, dict[int, float]]] = field(default_factory=dict)
+    """Episodes -> unit index -> the seed losses that unit reported there (pruning)."""
+    pruned_at: int | None = None
+    """The episode count at which the pruner stopped the trial."""
+    rows: dict[int, list[dict[str, Any]]] = field(default_factory=dict)
+    """Unit index -> the curve rows its reports carried (a cancelled unit's curves)."""
+    reported: dict[int, int] = field(default_factory=dict)
+    """Unit index -> the last episode count it reported."""
     """The units' Ray refs, for a caller that submits them itself."""
 
 
@@ -100,6 +119,11 @@ class OptunaKind(UnitKind):
         """How many trials of the study count (see :func:`~studies.kinds.optuna_study.counted`)."""
         assert self.study is not None
         return len(counted(self.study.get_trials(deepcopy=False)))
+
+    def pruned(self) -> int:
+        """How many trials the pruner stopped."""
+        assert self.study is not None
+        return len(self.study.get_trials(deepcopy=False, states=(TrialState.PRUNED,)))
 
     def nothing_to_run(self) -> bool:
         """The trial count is reached, or a grid has run every point (no Ray is started)."""
@@ -208,15 +232,77 @@ class OptunaKind(UnitKind):
                     checkpoint_dir=str(folder),
                     checkpoint_every_steps=par.checkpoint_every_steps,
                 )
-            units.append(Unit(train_seed_batch, (task,), (trial.number,), par.threads_per_task))
+            if spec.pruner.active:
+                fn: Any = train_seed_batch_reporting
+                args: tuple[Any, ...] = (task, spec.pruner.report_every)
+            else:
+                fn, args = train_seed_batch, (task,)
+            paced = spec.pruner.active
+            units.append(Unit(fn, args, (trial.number,), par.threads_per_task, paced))
         return TrialJob(trial, run_id, units)
+
+    # ---------------------------------------------------------------- prune
+
+    def on_report(self, unit: Unit, report: Any) -> bool:
+        """A seed task's losses so far: once every task of the trial has reported an
+        episode count, score the trial there as a finished one is scored, report it to
+        Optuna and prune it if the pruner says so (cancelling all its tasks)."""
+        assert isinstance(report, CurveReport)
+        (number,) = unit.trials
+        job = self.jobs[number]
+        index = next(i for i, u in enumerate(job.units) if u is unit)
+        job.rows.setdefault(index, []).extend(report.rows)
+        job.reported[index] = report.episodes
+        if job.pruned_at is not None:
+            return report.episodes < self.spec.episodes
+        at = job.reports.setdefault(report.episodes, {})
+        at[index] = report.seed_losses
+        if len(at) < len(job.units):
+            return False
+        losses = {s: v for part in at.values() for s, v in part.items()}
+        if len(losses) < len(self.spec.seed_list):  # a seed diverged: the trial will fail
+            return False
+        value = self._score(job.trial.number, [losses[s] for s in self.spec.seed_list]).value
+        job.trial.report(value, step=report.episodes)
+        if job.trial.should_prune():
+            job.pruned_at = report.episodes
+            job.trial.set_user_attr("pruned_at_episode", report.episodes)
+            return report.episodes < self.spec.episodes
+        return False
+
+    def to_cancel(self) -> list[Unit]:
+        """The units of pruned trials that still train (one that has reported its last
+        episode count is recording its seeds: it is let finish)."""
+        last = self.spec.episodes
+        return [
+            u
+            for job in self.jobs.values()
+            if job.pruned_at is not None
+            for i, u in enumerate(job.units)
+            if job.reported.get(i, 0) < last
+        ]
+
+    def _score(self, number: int, seed_losses: list[float]) -> Any:
+        b = self.spec.bootstrap
+        return trial_loss(
+            seed_losses,
+            bootstrap_random_state(self.spec.sampler.seed, number),
+            method=b.method,
+            n_resamples=b.n_resamples,
+            confidence=b.confidence,
+        )
 
     # --------------------------------------------------------------- record
 
     def on_done(self, unit: Unit, outcome: Outcome) -> None:
         (number,) = unit.trials  # a seed batch is part of one trial
         job = self.jobs[number]
-        if outcome.error is not None:  # a task that crashed fails its trial, not the study
+        if outcome.cancelled and job.pruned_at is not None:
+            if outcome.value is None:  # stopped while training: its curves as reported
+                index = next(i for i, u in enumerate(job.units) if u is unit)
+                record_partial(unit.args[0], job.rows.get(index, []))
+            job.results.append(outcome.value or SeedTaskResult())
+        elif outcome.error is not None:  # a task that crashed fails its trial, not the study
             job.error = outcome.reason
             job.results.append(SeedTaskResult())
         else:
@@ -248,6 +334,14 @@ class OptunaKind(UnitKind):
     def _tell_result(self, job: TrialJob) -> float | None:
         trial, spec, study = job.trial, self.spec, self.study
         assert study is not None
+        if job.pruned_at is not None:  # told with the value it was pruned at
+            frozen = tell(study, trial, state=TrialState.PRUNED)
+            client = self.ctx.client
+            query = f"tags.`{TAG_PARENT}` = '{job.run_id}'"
+            for child in client.search_runs([self.experiment.id], query):  # finished ones too
+                client.set_tag(child.info.run_id, TAG_PRUNED, "true")
+            close_trial_run(client, job.run_id, spec, frozen)
+            return None
         seed_losses: dict[int, float] = {}
         diverged: dict[int, int] = {}
         for r in job.results:
@@ -264,14 +358,7 @@ class OptunaKind(UnitKind):
             frozen = tell(study, trial, state=TrialState.FAIL)
             close_trial_run(self.ctx.client, job.run_id, spec, frozen)
             return None
-        b = spec.bootstrap
-        loss = trial_loss(
-            [seed_losses[s] for s in spec.seed_list],
-            bootstrap_random_state(spec.sampler.seed, trial.number),
-            method=b.method,
-            n_resamples=b.n_resamples,
-            confidence=b.confidence,
-        )
+        loss = self._score(trial.number, [seed_losses[s] for s in spec.seed_list])
         for key, value in dataclasses.asdict(loss).items():
             trial.set_user_attr(f"loss_{key}", value)
         frozen = tell(study, trial, values=loss.value)
@@ -290,6 +377,7 @@ class OptunaKind(UnitKind):
             unit="trial",
             details={
                 "running": str(len(self.jobs)),
+                **({"pruned": str(self.pruned())} if self.spec.pruner.active else {}),
                 "best": "-" if best is None or best.value is None else f"{best.value:.3f}",
                 "seeds_per_s": f"{self.seeds_done / elapsed:.2f}",
             },
@@ -306,6 +394,7 @@ class OptunaKind(UnitKind):
             None if best is None else best.value,
             {} if best is None else dict(best.params),
             self.stopped,
+            self.pruned(),
         )
 
 

@@ -26,6 +26,7 @@ from lander.vocabulary import (
     TAG_KIND,
     TAG_OPTUNA_STORAGE,
     TAG_PARENT,
+    TAG_PRUNED,
     TAG_STATE,
     TAG_STUDY,
     TAG_TRIAL,
@@ -89,13 +90,19 @@ def close_trial_run(client: Any, run_id: str, spec: StudySpec, t: FrozenTrial) -
     if metrics:
         client.log_batch(run_id, metrics=metrics)
     client.set_tag(run_id, TAG_STATE, t.state.name)
+    if t.state == TrialState.PRUNED:
+        client.set_tag(run_id, TAG_PRUNED, "true")
+        if t.value is not None:  # the value it was pruned at
+            metrics = [Metric(LOSS, t.value, ts, int(t.user_attrs.get("pruned_at_episode", 0)))]
+            client.log_batch(run_id, metrics=metrics)
     if "fail_reason" in t.user_attrs:
         client.set_tag(run_id, TAG_FAIL_REASON, t.user_attrs["fail_reason"][:5000])
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / TRIAL_SUMMARY_FILE
         summary.write_text(trial_summary(spec, t))
         client.log_artifact(run_id, str(summary))
-    client.set_terminated(run_id, "FINISHED" if t.state == TrialState.COMPLETE else "FAILED")
+    status = {TrialState.COMPLETE: "FINISHED", TrialState.PRUNED: "KILLED"}.get(t.state, "FAILED")
+    client.set_terminated(run_id, status)
 
 
 def close_interrupted_run(client: Any, experiment_id: str, run_id: str) -> None:

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from studies.reproduce.demonstrations import SMOKE_INITIAL_CONDITIONS, run_table_5_2
 from studies.kind import Progress
+from studies.reproduce.demonstrations import SMOKE_INITIAL_CONDITIONS, run_table_5_2
 from studies.reproduce.result import Reproduction, RunContext
 from studies.reproduce.thesis import thesis_data
 

@@ -1,0 +1,70 @@
+"""Pruning a study's trials: the spec's ``[pruner]`` table as an Optuna pruner.
+
+Learning-curve pruners (``median``, ``percentile``, ``successive-halving``,
+``hyperband``) see a trial every ``report_every`` episodes: each seed task reports the
+study's loss on its seeds' curves so far, and the driver scores the trial as it scores a
+finished one (the upper end of the bootstrap interval over seeds) at step = episodes.
+``wilcoxon`` compares seeds instead: seeds run in waves, and each finished seed's loss is
+reported at step = its index. ``none`` (the default) prunes nothing, as the thesis did.
+
+A pruner's own arguments sit beside ``type`` and ``report_every`` in the table; they are
+checked against the pruner's signature and values when the spec is read. Where a
+resource-based pruner is given no bounds, they are the spec's: ``min_resource`` =
+``report_every`` episodes and ``max_resource`` = ``episodes``.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import optuna
+
+PRUNERS: dict[str, Callable[..., optuna.pruners.BasePruner]] = {
+    "median": optuna.pruners.MedianPruner,
+    "percentile": optuna.pruners.PercentilePruner,
+    "successive-halving": optuna.pruners.SuccessiveHalvingPruner,
+    "hyperband": optuna.pruners.HyperbandPruner,
+    "wilcoxon": optuna.pruners.WilcoxonPruner,
+    "none": optuna.pruners.NopPruner,
+}
+"""The ``[pruner] type`` values and the Optuna pruner each builds."""
+CURVE_PRUNERS = ("median", "percentile", "successive-halving", "hyperband")
+"""Pruners that see learning curves (reports at step = episodes)."""
+
+
+def pruner_arguments(kind: str) -> list[str]:
+    """The arguments a pruner type takes beside ``type`` and ``report_every``."""
+    return list(inspect.signature(PRUNERS[kind]).parameters)
+
+
+def make_pruner(
+    kind: str, arguments: Mapping[str, Any], report_every: int, episodes: int
+) -> optuna.pruners.BasePruner:
+    """The Optuna pruner of a ``[pruner]`` table.
+
+    Raises:
+        ValueError: an argument the pruner does not take, or a value it refuses (one line
+            naming the argument and what is allowed).
+    """
+    allowed = pruner_arguments(kind)
+    unknown = sorted(set(arguments) - set(allowed))
+    if unknown:
+        raise ValueError(
+            f"pruner {kind!r} takes no argument {', '.join(map(repr, unknown))}; "
+            f"allowed: {['type', 'report_every', *allowed]}"
+        )
+    args = dict(arguments)
+    if kind == "hyperband":
+        args.setdefault("min_resource", report_every)
+        args.setdefault("max_resource", episodes)
+    if kind == "successive-halving":
+        args.setdefault("min_resource", report_every)
+    try:
+        return PRUNERS[kind](**args)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"pruner {kind!r}: {exc}") from None
+
+
+__all__ = ["CURVE_PRUNERS", "PRUNERS", "make_pruner", "pruner_arguments"]

@@ -1,0 +1,161 @@
+"""Pruning: the spec's ``[pruner]``, seed tasks that report their curves, and a sweep whose
+pruner must prune (PRUNED trials, cancelled tasks, tagged runs, the same pruned set twice)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import optuna
+import pytest
+from mlflow.tracking import MlflowClient
+from optuna.trial import TrialState
+
+from studies.losses import seed_loss
+from studies.spec import SpecError, load_spec, parse_spec
+from tests.cli.helpers import run_main, tree_state
+
+SPEC = Path(__file__).parent / "specs" / "prune-tiny.toml"
+BASE: dict[str, Any] = {
+    "name": "t",
+    "kind": "tpe",
+    "episodes": 50,
+    "n_trials": 2,
+    "search_space": {"lr": {"type": "float", "low": 1e-5, "high": 1e-3, "log": True}},
+}
+
+
+@pytest.mark.parametrize(
+    ("pruner", "preset", "says"),
+    [
+        (
+            {"type": "best"},
+            "reward-optimised",
+            "s.toml: pruner.type: Input should be 'median', 'percentile', 'successive-halving', "
+            "'hyperband', 'wilcoxon' or 'none'",
+        ),
+        (
+            {"type": "median", "report_every": 10, "warmup": 3},
+            "reward-optimised",
+            "s.toml: pruner: pruner 'median' takes no argument 'warmup'; allowed: ['type', "
+            "'report_every', 'n_startup_trials', 'n_warmup_steps', 'interval_steps', "
+            "'n_min_trials']",
+        ),
+        (
+            {"type": "percentile", "report_every": 10, "percentile": 150.0},
+            "reward-optimised",
+            "s.toml: pruner: pruner 'percentile': Percentile must be between 0 and 100",
+        ),
+        (
+            {"type": "hyperband", "report_every": 60},
+            "reward-optimised",
+            "s.toml: pruner.report_every: 60 is more than the 50 episodes of a trial; "
+            "allowed: 1 to 50",
+        ),
+        (
+            {"type": "median", "report_every": 10},
+            "ppo-gaudet",
+            "s.toml: pruner: the ppo agent trains in one piece and cannot report its learning "
+            "curve; allowed: type = 'none' for it",
+        ),
+        (
+            {"n_startup_trials": 3},
+            "reward-optimised",
+            "s.toml: pruner: ['n_startup_trials'] given to no pruner (type = 'none'); "
+            "allowed: set type",
+        ),
+    ],
+)
+def test_a_bad_pruner_is_one_line_naming_the_field(
+    pruner: dict[str, Any], preset: str, says: str
+) -> None:
+    data = {**BASE, "agent": {"preset": preset}, "pruner": pruner}
+    if preset == "ppo-gaudet":
+        data["search_space"] = {
+            "learning_rate": {"type": "float", "low": 1e-5, "high": 1e-3, "log": True}
+        }
+    with pytest.raises(SpecError) as err:
+        parse_spec(data, "s.toml")
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith(says), message
+
+
+def test_resource_pruners_default_to_the_spec_budget() -> None:
+    spec = parse_spec({**BASE, "pruner": {"type": "hyperband", "report_every": 10}})
+    pruner = spec.make_pruner()
+    assert isinstance(pruner, optuna.pruners.HyperbandPruner)
+    assert pruner._min_resource == 10
+    assert pruner._max_resource == 50
+    assert "pruner" in spec.fingerprint()
+    assert "pruner" not in parse_spec(BASE).fingerprint()  # stored studies keep matching
+
+
+def _sweep(root: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    result = run_main(["sweep", str(SPEC), "--root", str(root)], capsys)
+    assert result.code == 0, result.err
+    return result.out
+
+
+def _pruned_set(root: Path) -> list[tuple[int, int, dict[str, Any]]]:
+    study = optuna.load_study(study_name="prune-tiny", storage=f"sqlite:///{root / 'optuna.db'}")
+    return [
+        (t.number, t.user_attrs["pruned_at_episode"], t.params)
+        for t in study.get_trials(states=(TrialState.PRUNED,))
+    ]
+
+
+@pytest.mark.usefixtures("local_ray")
+def test_a_sweep_prunes_cancels_and_tags_and_prunes_the_same_trials_again(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    spec = load_spec(SPEC)
+    out = _sweep(tmp_path / "a", capsys)
+    storage = f"sqlite:///{tmp_path / 'a' / 'optuna.db'}"
+    study = optuna.load_study(study_name="prune-tiny", storage=storage)
+    states = [t.state for t in study.trials]
+    pruned = [t for t in study.trials if t.state == TrialState.PRUNED]
+    assert len(states) == 5 and states.count(TrialState.COMPLETE) >= 1 and pruned
+    assert f"5 trials finished ({len(pruned)} of them pruned)" in out
+    client = MlflowClient(f"sqlite:///{tmp_path / 'a' / 'mlflow.db'}")
+    eid = client.get_experiment_by_name("prune-tiny").experiment_id  # type: ignore[union-attr]
+    cut_short = 0
+    for t in pruned:
+        # the value it was pruned at is its last report, the bootstrap score of that step
+        step = t.user_attrs["pruned_at_episode"]
+        assert t.intermediate_values[step] == t.value
+        assert max(t.intermediate_values) == step < spec.episodes
+        parent = client.get_run(t.user_attrs["mlflow_run_id"])
+        assert parent.info.status == "KILLED"
+        assert parent.data.tags["lander.pruned"] == "true"
+        children = client.search_runs([eid], f"tags.`mlflow.parentRunId` = '{parent.info.run_id}'")
+        assert children and all(c.data.tags["lander.pruned"] == "true" for c in children)
+        for child in children:  # the task was cancelled at that report: the curves so far
+            history = client.get_metric_history(child.info.run_id, "episode_return")
+            assert child.info.status == "KILLED"
+            assert [m.step for m in history] == list(range(1, step + 1))
+            cut_short += 1
+    assert cut_short == 2 * len(pruned)
+    # a complete trial's reports are the loss of its curves so far, scored over the seeds
+    complete = next(t for t in study.trials if t.state == TrialState.COMPLETE)
+    assert sorted(complete.intermediate_values) == list(range(1, spec.episodes + 1))
+    seeds = client.search_runs(
+        [eid], f"tags.`mlflow.parentRunId` = '{complete.user_attrs['mlflow_run_id']}'"
+    )
+    curves = {
+        int(r.data.tags["lander.seed"]): [
+            m.value for m in client.get_metric_history(r.info.run_id, "episode_return")
+        ]
+        for r in seeds
+    }
+    assert complete.value == pytest.approx(complete.intermediate_values[spec.episodes])
+    losses_at_3 = [seed_loss(curves[s][:3], spec.loss) for s in sorted(curves)]
+    assert min(losses_at_3) <= complete.intermediate_values[3]  # an upper CI bound
+    # export never mixes pruned trials in unless asked
+    before = tree_state(tmp_path / "a")
+    exported = run_main(["export", "prune-tiny", "--root", str(tmp_path / "a")], capsys)
+    assert exported.code == 0 and "PRUNED" not in exported.out and "COMPLETE" in exported.out
+    assert tree_state(tmp_path / "a") == before
+    # one trial in flight: the same spec and seeds prune the same trials at the same step
+    _sweep(tmp_path / "b", capsys)
+    assert _pruned_set(tmp_path / "b") == _pruned_set(tmp_path / "a")
