@@ -84,6 +84,9 @@ class ParallelSpec(_Model):
     trials_in_flight: int = Field(2, ge=1)
     seeds_per_task: int = Field(8, ge=1)
     threads_per_task: int = Field(1, ge=1)
+    seed_waves: int = Field(1, ge=1)
+    """Run a trial's seeds in this many waves, one after the other (the ``wilcoxon``
+    pruner decides between waves); 1: all seeds at once."""
     checkpoint_every_steps: int = Field(0, ge=0)
     """0: a seed task keeps nothing until it ends (a killed one retrains from the start);
     N: it checkpoints every N environment steps under ``ROOT/checkpoints/<study>/`` and a
@@ -343,6 +346,11 @@ def _check_pruner(spec: StudySpec, kind: AgentKind, source: str) -> None:
     """A pruner the spec can use: its arguments, its reports, the agent's stepping."""
     p = spec.pruner
     if not p.active:
+        if spec.parallel.seed_waves > len(spec.seed_list):
+            raise SpecError(
+                f"{source}: parallel.seed_waves: {spec.parallel.seed_waves} waves for "
+                f"{len(spec.seed_list)} seeds; allowed: 1 to {len(spec.seed_list)}"
+            )
         if p.arguments:
             raise SpecError(
                 f"{source}: pruner: {sorted(p.arguments)} given to no pruner (type = 'none'); "
@@ -353,10 +361,22 @@ def _check_pruner(spec: StudySpec, kind: AgentKind, source: str) -> None:
         spec.make_pruner()
     except ValueError as exc:
         raise SpecError(f"{source}: pruner: {exc}") from None
-    if p.type == "wilcoxon":
+    waves, seeds = spec.parallel.seed_waves, len(spec.seed_list)
+    if waves > seeds:
         raise SpecError(
-            f"{source}: pruner.type: 'wilcoxon' (seed waves) is not available yet; "
-            "allowed: median, percentile, successive-halving, hyperband, none"
+            f"{source}: parallel.seed_waves: {waves} waves for {seeds} seeds; allowed: 1 to {seeds}"
+        )
+    if p.type == "wilcoxon":
+        if waves < 2:
+            raise SpecError(
+                f"{source}: parallel.seed_waves: the wilcoxon pruner decides between seed "
+                f"waves; allowed: 2 to {seeds}"
+            )
+        return
+    if waves > 1:
+        raise SpecError(
+            f"{source}: parallel.seed_waves: {waves} with the {p.type!r} pruner, which "
+            "prunes on learning curves; allowed: 1 (or pruner type = 'wilcoxon')"
         )
     if p.report_every > spec.episodes:
         raise SpecError(

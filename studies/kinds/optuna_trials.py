@@ -28,6 +28,7 @@ from studies.kind import Outcome, Progress, Unit, UnitKind
 from studies.kinds.optuna_study import ask_new, counted, grid_done, load_study, tell
 from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, open_trial_run
 from studies.losses import bootstrap_random_state, trial_loss
+from studies.pruning import CURVE_PRUNERS
 from studies.spec import StudySpec
 from studies.stores import mask_url
 from studies.worker import (
@@ -77,6 +78,12 @@ class TrialJob:
     """Unit index -> the curve rows its reports carried (a cancelled unit's curves)."""
     reported: dict[int, int] = field(default_factory=dict)
     """Unit index -> the last episode count it reported."""
+    waves: list[int] = field(default_factory=list)
+    """Seed waves: the number of units in each wave, in order (one wave: all units)."""
+    launched: int = 0
+    """How many of ``units`` have been handed to the engine."""
+    seeds_reported: set[int] = field(default_factory=set)
+    """Seed indices already reported to a seed-level pruner."""
     """The units' Ray refs, for a caller that submits them itself."""
 
 
@@ -168,6 +175,10 @@ class OptunaKind(UnitKind):
     def next_units(self) -> list[Unit]:
         if self.t0 is None:
             self.t0 = time.perf_counter()
+        for running in self.jobs.values():  # the next seed wave of a trial whose wave ended
+            done = len(running.results)
+            if running.pruned_at is None and done == running.launched < len(running.units):
+                return self._next_wave(running)
         full = len(self.jobs) >= self.spec.parallel.trials_in_flight
         if self.stopped is not None or full or self.counted() + len(self.jobs) >= self.n_trials:
             return []
@@ -176,7 +187,14 @@ class OptunaKind(UnitKind):
             print(f"study {self.spec.name!r} stops: {self.stopped}", file=sys.stderr)
             return []
         self.jobs[job.trial.number] = job
-        return job.units
+        return self._next_wave(job)
+
+    @staticmethod
+    def _next_wave(job: TrialJob) -> list[Unit]:
+        """Hand the trial's next seed wave to the engine."""
+        start = job.launched
+        job.launched = next(c for c in _cumulative(job.waves) if c > start)
+        return job.units[start : job.launched]
 
     def launch(self) -> TrialJob | None:
         """Ask for one trial, open its parent run and make its units (None: the study
@@ -202,7 +220,24 @@ class OptunaKind(UnitKind):
         )
         trial.set_user_attr("mlflow_run_id", run_id)
         par = spec.parallel
-        seeds = spec.seed_list
+        units = []
+        waves = []
+        for wave in _waves(spec.seed_list, par.seed_waves):
+            waves.append(len(range(0, len(wave), par.seeds_per_task)))
+            units += self._units(trial, run_id, run_params, agent, env, wave)
+        return TrialJob(trial, run_id, units, waves=waves)
+
+    def _units(
+        self,
+        trial: optuna.Trial,
+        run_id: str,
+        run_params: dict[str, str],
+        agent: Any,
+        env: Any,
+        seeds: list[int],
+    ) -> list[Unit]:
+        """The seed tasks of one wave of a trial."""
+        spec, ctx, par = self.spec, self.ctx, self.spec.parallel
         units = []
         for start in range(0, len(seeds), par.seeds_per_task):
             task = SeedTask(
@@ -232,14 +267,14 @@ class OptunaKind(UnitKind):
                     checkpoint_dir=str(folder),
                     checkpoint_every_steps=par.checkpoint_every_steps,
                 )
-            if spec.pruner.active:
+            if spec.pruner.type in CURVE_PRUNERS:
                 fn: Any = train_seed_batch_reporting
                 args: tuple[Any, ...] = (task, spec.pruner.report_every)
             else:
                 fn, args = train_seed_batch, (task,)
-            paced = spec.pruner.active
+            paced = spec.pruner.type in CURVE_PRUNERS
             units.append(Unit(fn, args, (trial.number,), par.threads_per_task, paced))
-        return TrialJob(trial, run_id, units)
+        return units
 
     # ---------------------------------------------------------------- prune
 
@@ -309,9 +344,30 @@ class OptunaKind(UnitKind):
             result: SeedTaskResult = outcome.value
             job.results.append(result)
             self.seeds_done += len(result.seed_losses) + len(result.diverged)
-        if len(job.results) == len(job.units):
+        if len(job.results) == job.launched and self.spec.pruner.type == "wilcoxon":
+            self._report_wave(job)
+        if len(job.results) == len(job.units) or (
+            job.pruned_at is not None and len(job.results) == job.launched
+        ):
             self.complete(job)
             del self.jobs[number]
+
+    def _report_wave(self, job: TrialJob) -> None:
+        """A seed wave ended: report each of its seeds' losses at step = the seed's index
+        (Optuna's WilcoxonPruner pairs them with the best trial's), and prune the trial
+        there if the pruner says so (its later waves then never start)."""
+        if job.error is not None:
+            return
+        losses: dict[int, float] = {}
+        for r in job.results:
+            losses.update(r.seed_losses)
+        for index, seed in enumerate(self.spec.seed_list):
+            if seed in losses and index not in job.seeds_reported:
+                job.trial.report(losses[seed], step=index)
+                job.seeds_reported.add(index)
+        if job.launched < len(job.units) and job.trial.should_prune():
+            job.pruned_at = len(losses)
+            job.trial.set_user_attr("pruned_at_seeds", len(losses))
 
     def complete(self, job: TrialJob) -> float | None:
         """Tell the trial's result; a trial no longer RUNNING (another driver failed it) is
@@ -396,6 +452,25 @@ class OptunaKind(UnitKind):
             self.stopped,
             self.pruned(),
         )
+
+
+def _waves(seeds: list[int], waves: int) -> list[list[int]]:
+    """``seeds`` in ``waves`` consecutive groups, as equal as they come (earlier larger)."""
+    size, extra = divmod(len(seeds), waves)
+    out, start = [], 0
+    for w in range(waves):
+        end = start + size + (1 if w < extra else 0)
+        out.append(seeds[start:end])
+        start = end
+    return [w for w in out if w]
+
+
+def _cumulative(sizes: list[int]) -> list[int]:
+    total, out = 0, []
+    for size in sizes:
+        total += size
+        out.append(total)
+    return out
 
 
 __all__ = ["OptunaKind", "SweepSummary", "TrialJob"]

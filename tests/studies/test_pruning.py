@@ -16,6 +16,7 @@ from studies.spec import SpecError, load_spec, parse_spec
 from tests.cli.helpers import run_main, tree_state
 
 SPEC = Path(__file__).parent / "specs" / "prune-tiny.toml"
+WAVES = Path(__file__).parent / "specs" / "prune-waves.toml"
 BASE: dict[str, Any] = {
     "name": "t",
     "kind": "tpe",
@@ -64,6 +65,12 @@ BASE: dict[str, Any] = {
             "s.toml: pruner: ['n_startup_trials'] given to no pruner (type = 'none'); "
             "allowed: set type",
         ),
+        (
+            {"type": "wilcoxon"},
+            "reward-optimised",
+            "s.toml: parallel.seed_waves: the wilcoxon pruner decides between seed waves; "
+            "allowed: 2 to 8",
+        ),
     ],
 )
 def test_a_bad_pruner_is_one_line_naming_the_field(
@@ -79,6 +86,29 @@ def test_a_bad_pruner_is_one_line_naming_the_field(
     message = str(err.value)
     assert "\n" not in message
     assert message.startswith(says), message
+
+
+@pytest.mark.parametrize(
+    ("pruner", "waves", "says"),
+    [
+        (
+            {"type": "none"},
+            9,
+            "s.toml: parallel.seed_waves: 9 waves for 8 seeds; allowed: 1 to 8",
+        ),
+        (
+            {"type": "median", "report_every": 10},
+            2,
+            "s.toml: parallel.seed_waves: 2 with the 'median' pruner, which prunes on "
+            "learning curves; allowed: 1 (or pruner type = 'wilcoxon')",
+        ),
+    ],
+)
+def test_bad_seed_waves_are_one_line(pruner: dict[str, Any], waves: int, says: str) -> None:
+    data = {**BASE, "pruner": pruner, "parallel": {"seed_waves": waves}}
+    with pytest.raises(SpecError) as err:
+        parse_spec(data, "s.toml")
+    assert str(err.value) == says
 
 
 def test_resource_pruners_default_to_the_spec_budget() -> None:
@@ -159,3 +189,36 @@ def test_a_sweep_prunes_cancels_and_tags_and_prunes_the_same_trials_again(
     # one trial in flight: the same spec and seeds prune the same trials at the same step
     _sweep(tmp_path / "b", capsys)
     assert _pruned_set(tmp_path / "b") == _pruned_set(tmp_path / "a")
+
+
+@pytest.mark.usefixtures("local_ray")
+def test_the_wilcoxon_pruner_stops_a_trial_between_seed_waves(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    result = run_main(["sweep", str(WAVES), "--root", str(tmp_path)], capsys)
+    assert result.code == 0, result.err
+    spec = load_spec(WAVES)
+    study = optuna.load_study(
+        study_name="prune-waves", storage=f"sqlite:///{tmp_path / 'optuna.db'}"
+    )
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    eid = client.get_experiment_by_name("prune-waves").experiment_id  # type: ignore[union-attr]
+
+    def seed_runs(t: Any) -> list[Any]:
+        query = f"tags.`mlflow.parentRunId` = '{t.user_attrs['mlflow_run_id']}'"
+        return client.search_runs([eid], query)
+
+    pruned = [t for t in study.trials if t.state == TrialState.PRUNED]
+    complete = [t for t in study.trials if t.state == TrialState.COMPLETE]
+    assert pruned and complete
+    for t in pruned:  # decided after the first wave: the second never started
+        assert t.user_attrs["pruned_at_seeds"] == 2
+        assert sorted(t.intermediate_values) == [0, 1]
+        runs = seed_runs(t)
+        assert sorted(int(r.data.tags["lander.seed"]) for r in runs) == sorted(spec.seed_list[:2])
+        assert all(r.data.tags["lander.pruned"] == "true" for r in runs)
+    for t in complete:  # every seed reported at its index, with its own loss
+        assert sorted(t.intermediate_values) == [0, 1, 2, 3]
+        runs = {int(r.data.tags["lander.seed"]): r for r in seed_runs(t)}
+        for index, seed in enumerate(spec.seed_list):
+            assert t.intermediate_values[index] == runs[seed].data.metrics["loss"]
