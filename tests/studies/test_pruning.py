@@ -222,3 +222,68 @@ def test_the_wilcoxon_pruner_stops_a_trial_between_seed_waves(
         runs = {int(r.data.tags["lander.seed"]): r for r in seed_runs(t)}
         for index, seed in enumerate(spec.seed_list):
             assert t.intermediate_values[index] == runs[seed].data.metrics["loss"]
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("local_ray")
+def test_a_killed_driver_with_pruned_complete_and_running_trials_resumes_to_the_count(
+    tmp_path: Path,
+) -> None:
+    """SIGKILL the driver while a trial runs after one completed and one was pruned; the
+    rerun keeps both, retries the running one, and ends at the trial count, nothing twice."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from studies.engine import SweepOptions, open_storage, run_sweep
+
+    storage = f"sqlite:///{tmp_path / 'optuna.db'}"
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local Ray
+    with (tmp_path / "driver.log").open("w") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "cli.main", "sweep", str(SPEC), "--root", str(tmp_path)],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            env=env,
+        )
+        watcher = None
+        try:
+            deadline = time.time() + 420
+            while time.time() < deadline and proc.poll() is None:
+                time.sleep(1.0)
+                try:
+                    watcher = watcher or open_storage(storage)
+                    states = [
+                        t.state
+                        for t in optuna.load_study(
+                            study_name="prune-tiny", storage=watcher
+                        ).get_trials(deepcopy=False)
+                    ]
+                except Exception:
+                    continue
+                if TrialState.PRUNED in states and TrialState.RUNNING in states:
+                    break
+            else:
+                pytest.fail("the sweep never had a pruned and a running trial at once")
+        finally:
+            os.killpg(proc.pid, signal.SIGKILL)  # the driver and the Ray it started
+            proc.wait()
+    before = optuna.load_study(study_name="prune-tiny", storage=storage).trials
+    kept = {t.number: t.state for t in before if t.state.is_finished()}
+    running = [t.number for t in before if t.state == TrialState.RUNNING]
+    assert TrialState.PRUNED in kept.values() and running
+    summary = run_sweep(load_spec(SPEC), SweepOptions(root=tmp_path))
+    after = optuna.load_study(study_name="prune-tiny", storage=storage).trials
+    assert {t.number: t.state for t in after if t.number in kept} == kept
+    counted = [t for t in after if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+    assert len(counted) == 5 == summary.finished
+    assert {t.user_attrs.get("retry_of") for t in after} - {None} == set(running)
+    client = MlflowClient(summary.tracking_uri)
+    parents = client.search_runs([summary.experiment_id], "tags.`lander.kind` = 'trial'")
+    closed = [p for p in parents if p.data.tags.get("lander.interrupted") != "true"]
+    assert sorted(p.data.tags["lander.trial"] for p in closed) == sorted(
+        str(t.number) for t in counted
+    )
