@@ -23,6 +23,7 @@ from cli import (
     sweep,
     train,
     ui,
+    validate,
 )
 from studies.errors import StudyError
 
@@ -38,6 +39,7 @@ COMMANDS = (
     ui,
     pareto,
     reproduce,
+    validate,
 )
 """The subcommand modules, in the order ``lander --help`` lists them; each has
 ``add_parser(sub)`` (``sweep`` adds ``sweep`` and ``quickstart``)."""

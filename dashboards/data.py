@@ -6,14 +6,16 @@ store or study leaves the report folder alone.
 
 Only runs that count enter it (see :func:`studies.pareto.counted_runs`): seed runs of
 COMPLETE trials and finished grid cells. A configuration is a trial of a study, or a
-(pretraining run, initialisation) pair of an EQLM grid.
+(pretraining run, initialisation) pair of an EQLM grid. Held-out validations (``lander
+validate``) are read from their summary runs for a section of their own; their runs are
+never counted as a trial's.
 """
 
 from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -48,6 +50,7 @@ from studies.pareto import (
     runs_frame,
 )
 from studies.stores import experiment_id, open_tracking
+from studies.validation import ValidationTable, read_validations
 
 CURVE_CONFIGS = 6
 """Configurations drawn as learning curves (the best ones; more would be unreadable)."""
@@ -108,6 +111,8 @@ class ReportData:
     pareto: Pareto | None
     means: pd.DataFrame
     """Per configuration label: the mean over its seeds of each :func:`summary_columns`."""
+    validations: list[ValidationTable] = field(default_factory=list)
+    """The study's held-out validations (``lander validate``), oldest first."""
 
 
 def group_configs(seeds: list[Any], trials: list[Any], grid: bool) -> list[Config]:
@@ -290,6 +295,7 @@ def read_report_data(
         trajectory=trajectory,
         pareto=read_pareto(seeds),
         means=config_means(configs),
+        validations=read_validations(client, eid),
     )
 
 

@@ -28,6 +28,7 @@ from dashboards.figures import (
 from lander.vocabulary import TAG_INIT, TAG_PRETRAIN, TAG_SEED
 from studies.pareto import RUN_ID, TABLE_TITLE, column_label
 from studies.stores import mask_url
+from studies.validation import HEADERS, ValidationTable, table_cells, table_heading, table_note
 
 WORKFLOW_QUERY = "workflowType=machine_learning"
 """MLflow 3 opens links in its GenAI view (no runs shown) unless the query asks for this."""
@@ -186,6 +187,27 @@ def config_tables_section(data: ReportData, ui_url: str) -> str:
     return section("test_tables", "Test tables", parts)
 
 
+def validation_section(tables: list[ValidationTable], experiment_id: str, ui_url: str) -> str:
+    """Each held-out validation's table (``lander validate``): a trial links to its trial
+    run, a held-out loss to its validation run."""
+    parts = []
+    for table in tables:
+        rows = []
+        for row in table.rows:
+            cells = [html.escape(c) for c in table_cells(row)]
+            if row.trial_run:
+                cells[1] = link(run_url(ui_url, experiment_id, row.trial_run), cells[1])
+            if row.validation_run:
+                cells[4] = link(run_url(ui_url, experiment_id, row.validation_run), cells[4])
+            rows.append(dict(zip(HEADERS, cells, strict=True)))
+        parts += [
+            f"<p>{html.escape(table_heading(table))}</p>",
+            table_html(pd.DataFrame(rows, columns=list(HEADERS)), html_columns=HEADERS),
+            f"<p>{html.escape(table_note(table))}</p>",
+        ]
+    return section("validation", "Held-out validation", parts)
+
+
 def render_page(data: ReportData, figures: dict[str, Path], ui_url: str) -> str:
     """The whole page: a summary line, then one section per figure and table present.
 
@@ -203,6 +225,8 @@ def render_page(data: ReportData, figures: dict[str, Path], ui_url: str) -> str:
         sections.append(pareto_section(data.pareto, data.experiment_id, ui_url))
     if len(data.means.columns):
         sections.append(config_tables_section(data, ui_url))
+    if data.validations:
+        sections.append(validation_section(data.validations, data.experiment_id, ui_url))
     experiment = html.escape(data.experiment)
     ui = link(experiment_url(ui_url, data.experiment_id), "MLflow UI")
     return (
@@ -231,4 +255,5 @@ __all__ = [
     "section",
     "summary_text",
     "table_html",
+    "validation_section",
 ]

@@ -124,6 +124,7 @@ PURPOSE = {
     "changed-env-update": 10,  # a changed-environment agent's online-update stream
     "changed-env-train": 11,  # its online-training episodes (pretrain, init, seed, exponent)
     "online-landing": 12,  # the optimiser's landing of an online EQLM episode (env seed, episode)
+    "validation-bootstrap": 13,  # a held-out validation's bootstrap resamples (trial, seeds)
 }
 
 
@@ -181,3 +182,26 @@ EPISODE_PREFIX = "episode_"
 DIVERGED_AT = "diverged_at_episode"
 #: A trial run's metric per seed: ``seed_loss_<seed>``.
 SEED_LOSS_PREFIX = "seed_loss_"
+
+# ------------------------------------------ names of a held-out validation's runs
+
+#: Run kinds of ``lander validate`` (values of :data:`TAG_KIND`): a validated trial's
+#: parent run (its seed runs keep the kind ``seed``, parented to it), and the run that
+#: holds a validation's table.
+RUN_VALIDATION = "validation"
+RUN_VALIDATION_SUMMARY = "validation-summary"
+TAG_VALIDATION = "lander.validation"
+"""A validation's key (held-out seeds, episodes, test episodes), on its parent runs, their
+seed runs and its summary run: what a rerun of the same command looks up."""
+TAG_VALIDATED_RUN = "lander.validated_run"
+"""A validation parent run's link: the MLflow run id of the trial it trained again."""
+TAG_TUNING_RANK = "lander.tuning_rank"
+"""A validation parent run's trial's rank by the study loss (1: the study's best)."""
+TAG_TOP_K = "lander.top_k"
+"""A validation summary run's K: how many of the study's best trials it tabulates."""
+#: A validation parent run's copy of its trial's tuning loss: ``tuning_loss``,
+#: ``tuning_loss_mean``, ``tuning_loss_ci_low``, ``tuning_loss_ci_high``.
+TUNING_PREFIX = "tuning_"
+#: A validation summary run's table, as markdown and as data (JSON).
+VALIDATION_TABLE_FILE = "validation_table.md"
+VALIDATION_ROWS_FILE = "validation_table.json"

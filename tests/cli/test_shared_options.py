@@ -73,6 +73,7 @@ def test_every_command_has_its_own_module():
         "cli.sweep",
         "cli.train",
         "cli.ui",
+        "cli.validate",
     ]
     assert sorted(n for n, _ in modules["cli.sweep"]) == ["quickstart", "sweep"]
 
@@ -86,7 +87,7 @@ def test_a_command_without_its_shared_option_is_caught(monkeypatch):
 
     monkeypatch.setattr(options, "root", lambda help=None: argparse.ArgumentParser(add_help=False))
     missing = sorted(undefined_reads())
-    assert len(missing) == 8
+    assert len(missing) == 9
     for module, command in [
         ("changed_env", "changed-env"),
         ("dashboard", "dashboard"),
@@ -96,6 +97,7 @@ def test_a_command_without_its_shared_option_is_caught(monkeypatch):
         ("sweep", "quickstart"),
         ("sweep", "sweep"),
         ("ui", "ui"),
+        ("validate", "validate"),
     ]:
         assert f"cli.{module} reads ['root'], which `lander {command}` does not define" in missing
 
