@@ -26,6 +26,7 @@ from lander.vocabulary import TAG_PARENT, TAG_PRUNED
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
 from studies.kinds.optuna_study import ask_new, counted, grid_done, load_study, tell
+from studies.kinds.seed_tasks import seed_tasks
 from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, open_trial_run
 from studies.losses import bootstrap_random_state, trial_loss
 from studies.pruning import CURVE_PRUNERS
@@ -33,9 +34,7 @@ from studies.spec import StudySpec
 from studies.stores import mask_url
 from studies.worker import (
     CurveReport,
-    SeedTask,
     SeedTaskResult,
-    checkpoint_key,
     record_partial,
     train_seed_batch,
     train_seed_batch_reporting,
@@ -237,43 +236,26 @@ class OptunaKind(UnitKind):
         seeds: list[int],
     ) -> list[Unit]:
         """The seed tasks of one wave of a trial."""
-        spec, ctx, par = self.spec, self.ctx, self.spec.parallel
+        spec, par = self.spec, self.spec.parallel
+        curves = spec.pruner.type in CURVE_PRUNERS
         units = []
-        for start in range(0, len(seeds), par.seeds_per_task):
-            task = SeedTask(
-                study=spec.name,
-                preset=spec.agent.preset,
-                trial=trial.number,
-                seeds=seeds[start : start + par.seeds_per_task],
-                agent=agent.to_dict(),
-                env=env.to_dict(),
-                episodes=spec.episodes,
-                loss=spec.loss,
-                loss_last_n=spec.loss_last_n,
-                test_episodes=spec.test_episodes,
-                threads=par.threads_per_task,
-                tracking_uri=ctx.tracking_uri,
-                experiment_id=self.experiment.id,
-                parent_run_id=run_id,
-                demos=spec.demos,
-                test_env=dict(spec.test_env),
-                run_params=run_params,
-                scheme=self.experiment.scheme,
-            )
-            if par.checkpoint_every_steps > 0:
-                folder = ctx.root.absolute() / "checkpoints" / spec.name / checkpoint_key(task)
-                task = dataclasses.replace(
-                    task,
-                    checkpoint_dir=str(folder),
-                    checkpoint_every_steps=par.checkpoint_every_steps,
-                )
-            if spec.pruner.type in CURVE_PRUNERS:
+        for task in seed_tasks(
+            spec,
+            self.ctx,
+            self.experiment,
+            trial=trial.number,
+            seeds=seeds,
+            agent=agent.to_dict(),
+            env=env.to_dict(),
+            parent_run_id=run_id,
+            run_params=run_params,
+        ):
+            if curves:
                 fn: Any = train_seed_batch_reporting
                 args: tuple[Any, ...] = (task, spec.pruner.report_every)
             else:
                 fn, args = train_seed_batch, (task,)
-            paced = spec.pruner.type in CURVE_PRUNERS
-            units.append(Unit(fn, args, (trial.number,), par.threads_per_task, paced))
+            units.append(Unit(fn, args, (trial.number,), par.threads_per_task, curves))
         return units
 
     # ---------------------------------------------------------------- prune

@@ -54,6 +54,7 @@ from lander.vocabulary import (
 )
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
+from studies.kinds.seed_tasks import seed_tasks
 from studies.kinds.trial_runs import PARAMS_BATCH, close_interrupted_run
 from studies.validation import (
     ValidationPlan,
@@ -68,7 +69,7 @@ from studies.validation import (
     validation_row,
     validation_runs,
 )
-from studies.worker import SeedTask, SeedTaskResult, checkpoint_key, train_seed_batch
+from studies.worker import SeedTaskResult, train_seed_batch
 
 if TYPE_CHECKING:
     from studies.engine.context import Context
@@ -170,38 +171,21 @@ class ValidationKind(UnitKind):
         """Open winner ``w``'s validation parent run and make its seed-batch units."""
         plan, spec, ctx = self.plan, self.plan.spec, self.ctx
         run_id, run_params = self._open_run(w)
-        par = spec.parallel
-        seeds = list(plan.seeds)
-        units = []
-        for start in range(0, len(seeds), par.seeds_per_task):
-            task = SeedTask(
-                study=plan.study,
-                preset=spec.agent.preset,
-                trial=w.number,
-                seeds=seeds[start : start + par.seeds_per_task],
-                agent=w.agent,
-                env=w.env,
-                episodes=plan.episodes,
-                loss=spec.loss,
-                loss_last_n=spec.loss_last_n,
-                test_episodes=plan.test_episodes,
-                threads=par.threads_per_task,
-                tracking_uri=ctx.tracking_uri,
-                experiment_id=self.experiment.id,
-                parent_run_id=run_id,
-                demos=spec.demos,
-                test_env=dict(spec.test_env),
-                run_params=run_params,
-                scheme=self.experiment.scheme,
-            )
-            if par.checkpoint_every_steps > 0:
-                folder = ctx.root.absolute() / "checkpoints" / spec.name / checkpoint_key(task)
-                task = dataclasses.replace(
-                    task,
-                    checkpoint_dir=str(folder),
-                    checkpoint_every_steps=par.checkpoint_every_steps,
-                )
-            units.append(Unit(train_seed_batch, (task,), (w.number,), par.threads_per_task))
+        tasks = seed_tasks(
+            spec,
+            ctx,
+            self.experiment,
+            trial=w.number,
+            seeds=list(plan.seeds),
+            agent=w.agent,
+            env=w.env,
+            parent_run_id=run_id,
+            run_params=run_params,
+            episodes=plan.episodes,
+            test_episodes=plan.test_episodes,
+        )
+        threads = spec.parallel.threads_per_task
+        units = [Unit(train_seed_batch, (task,), (w.number,), threads) for task in tasks]
         return ValidationJob(w, run_id, units)
 
     def _open_run(self, w: Winner) -> tuple[str, dict[str, str]]:

@@ -178,6 +178,7 @@ class _StoredFlights:
     experiment_id: str
     flights: dict[str, Flight]
     frames: dict[str, pd.DataFrame]
+    launched: bool
 
     def _load(self) -> None:
         from mlflow.tracking import MlflowClient
@@ -204,15 +205,31 @@ class _StoredFlights:
             self.frames[key] = pd.read_parquet(path)  # what a rerun reads back
         client.set_terminated(run.info.run_id, "FINISHED")
 
+    # The loop both flight kinds share: every stored flight once, in one batch of units.
+
+    def nothing_to_run(self) -> bool:
+        return set(self.flights) <= set(self.frames)
+
+    def next_units(self) -> list[Unit]:
+        if self.launched:
+            return []
+        self.launched = True
+        return self._units()
+
+    def on_done(self, unit: Unit, outcome: Outcome) -> None:
+        if outcome.error is not None:
+            raise outcome.error
+        self._record(str(unit.trials[0]), outcome.value)
+
+    def progress(self) -> Progress:
+        return Progress("flights", len(self.frames), len(self.flights), "flight", "test flights")
+
     def _units(self) -> list[Unit]:
         return [
             Unit(fn, args, (key,))
             for key, (fn, args) in self.flights.items()
             if key not in self.frames
         ]
-
-    def _progress(self) -> Progress:
-        return Progress("flights", len(self.frames), len(self.flights), "flight", "test flights")
 
 
 class FlightsKind(_StoredFlights, UnitKind):
@@ -230,23 +247,6 @@ class FlightsKind(_StoredFlights, UnitKind):
         self.ctx = ctx
         self.experiment_id = ctx.experiment().id
         self._load()
-
-    def nothing_to_run(self) -> bool:
-        return set(self.flights) <= set(self.frames)
-
-    def next_units(self) -> list[Unit]:
-        if self.launched:
-            return []
-        self.launched = True
-        return self._units()
-
-    def on_done(self, unit: Unit, outcome: Outcome) -> None:
-        if outcome.error is not None:
-            raise outcome.error
-        self._record(str(unit.trials[0]), outcome.value)
-
-    def progress(self) -> Progress:
-        return self._progress()
 
     def summary(self) -> dict[str, pd.DataFrame]:
         return self.frames
@@ -310,23 +310,6 @@ class ChangedFlightsKind(_StoredFlights, ChangedEnvKind):
                     (loop, n, fresh_seed(c, 3)),
                 )
         self._load()
-
-    def nothing_to_run(self) -> bool:
-        return set(self.flights) <= set(self.frames)
-
-    def next_units(self) -> list[Unit]:
-        if self.launched:
-            return []
-        self.launched = True
-        return self._units()
-
-    def on_done(self, unit: Unit, outcome: Outcome) -> None:
-        if outcome.error is not None:
-            raise outcome.error
-        self._record(str(unit.trials[0]), outcome.value)
-
-    def progress(self) -> Progress:
-        return self._progress()
 
     def summary(self) -> dict[str, pd.DataFrame]:  # type: ignore[override]
         return self.frames
