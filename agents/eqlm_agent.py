@@ -24,7 +24,7 @@ from lander.config import EnvConfig
 from lander.configmodel import Count, Fraction, NonNegativeInt, Positive
 from lander.core import TERMINAL_KEYS
 from lander.vector import PoweredDescentVectorEnv
-from lander.vocabulary import SCHEME, derive_seed
+from lander.vocabulary import ISOLATED_AGENTS_SCHEME, SCHEME, derive_seed
 
 
 class EQLMConfig(AgentConfig):
@@ -256,7 +256,9 @@ def run_online(
     With ``terminal_descent`` (the env needs ``handover_altitude_m``) the optimiser flies
     the last metres of every episode that reaches the hand-over altitude (§6.3.3), its
     disturbances drawn with :func:`landing_seed` under ``scheme`` (a stored study's
-    scheme, ``lander.vocabulary.stored_scheme``; new studies: the current one).
+    scheme, ``lander.vocabulary.stored_scheme``; new studies: the current one). From
+    scheme 3 an agent that has flown its episodes stops updating while its batch-mates
+    fly on.
 
     Returns one row per agent and episode with the terminal statistics.
     """
@@ -277,8 +279,10 @@ def run_online(
         if learn and len(buffer) == agents.config.n_step:
             recent = tuple(np.stack([b[j] for b in buffer], axis=1) for j in range(5))
             # Only agents still flying their episodes learn: one that is done waits
-            # unchanged for its batch-mates, as if it had flown alone.
-            agents.update(recent, active=done_count < n_episodes)
+            # unchanged for its batch-mates, as if it had flown alone (stored grids of an
+            # earlier scheme kept every agent learning until the batch ended).
+            isolated = scheme >= ISOLATED_AGENTS_SCHEME
+            agents.update(recent, active=done_count < n_episodes if isolated else None)
         if len(buffer) == agents.config.n_step:
             buffer = []
         for i in np.flatnonzero(info["_terminal"]).tolist():

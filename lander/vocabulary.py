@@ -99,8 +99,13 @@ RUN_CELL = "cell"
 
 # ------------------------------------------------------------------ derived seeds
 
-#: The convention of everything new: seeds derived through ``SeedSequence``.
-SCHEME = 2
+#: The convention of everything new. 2: seeds derived through ``SeedSequence``; 3: an
+#: EQLM agent stops updating when its own episodes end, so that a cell's numbers do not
+#: depend on the cells that share its batch (stored scheme-1 and -2 grids keep updating
+#: every agent until the batch ends, and resume to the numbers they were written with).
+SCHEME = 3
+ISOLATED_AGENTS_SCHEME = 3
+"""The first scheme whose EQLM agents update only while they fly their own episodes."""
 
 
 def stored_scheme(tags: dict[str, str] | None) -> int:

@@ -134,6 +134,7 @@ class GridKind(UnitKind):
                     cells,
                     ctx.tracking_uri,
                     self.experiment.id,
+                    self.experiment.scheme,
                 )
                 units.append(Unit(cells_task, args, tuple(batch), self.spec.threads_per_task))
         return units

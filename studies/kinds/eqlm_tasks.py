@@ -25,6 +25,7 @@ from lander.vocabulary import (
     PRETRAINED_FILE,
     RUN_CELL,
     RUN_PRETRAIN,
+    SCHEME,
     TAG_FAIL_REASON,
     TAG_INIT,
     TAG_KIND,
@@ -183,9 +184,10 @@ def cells_task(
     cells: list[tuple[int, int, str, AgentSeeds]],
     tracking_uri: str,
     experiment_id: str,
+    scheme: int = SCHEME,
 ) -> int:
     """Run the EQLM cells (init, seed, init_run_id, seeds) of one pretraining run as one
-    batch; returns how many were recorded."""
+    batch, under the experiment's ``scheme``; returns how many were recorded."""
     import torch
 
     from agents.eqlm_agent import run_online
@@ -195,8 +197,8 @@ def cells_task(
     client = MlflowClient(tracking_uri)
     seeds = [s for *_, s in cells]
     agents, env = build_agents(g, client, pretrain_run_id, replay_seed, seeds)
-    run_online(agents, env, g.eqlm_episodes, [s.train_env for s in seeds])
-    test = run_online(agents, env, g.test_episodes, [s.test_env for s in seeds])
+    run_online(agents, env, g.eqlm_episodes, [s.train_env for s in seeds], scheme=scheme)
+    test = run_online(agents, env, g.test_episodes, [s.test_env for s in seeds], scheme=scheme)
     ts = int(time.time() * 1000)
     for agent, (init, seed, init_run, _) in enumerate(cells):
         frame = test[test.agent == agent]

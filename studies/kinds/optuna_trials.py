@@ -281,10 +281,11 @@ class OptunaKind(UnitKind):
             return False
         value = self._score(job.trial.number, [losses[s] for s in self.spec.seed_list]).value
         job.trial.report(value, step=report.episodes)
-        if job.trial.should_prune():
+        # at the last report the trial is trained: pruning it would save nothing and lose it
+        if report.episodes < self.spec.episodes and job.trial.should_prune():
             job.pruned_at = report.episodes
             job.trial.set_user_attr("pruned_at_episode", report.episodes)
-            return report.episodes < self.spec.episodes
+            return True
         return False
 
     def to_cancel(self) -> list[Unit]:

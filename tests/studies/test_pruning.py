@@ -287,3 +287,23 @@ def test_a_killed_driver_with_pruned_complete_and_running_trials_resumes_to_the_
     assert sorted(p.data.tags["lander.trial"] for p in closed) == sorted(
         str(t.number) for t in counted
     )
+
+
+@pytest.mark.usefixtures("local_ray")
+def test_a_trial_at_its_last_report_is_never_pruned(tmp_path: Path) -> None:
+    """With one report, at the last episode, the strictest pruner prunes nothing: the
+    trials are trained by then (the same spec reporting earlier does prune, above)."""
+    import tomllib
+
+    from studies.engine import SweepOptions, run_sweep
+
+    data = tomllib.loads(SPEC.read_text())
+    data.update(name="prune-last", n_trials=3, episodes=3)
+    data["pruner"] = {**data["pruner"], "report_every": 3}
+    summary = run_sweep(parse_spec(data), SweepOptions(root=tmp_path))
+    study = optuna.load_study(
+        study_name="prune-last", storage=f"sqlite:///{tmp_path / 'optuna.db'}"
+    )
+    assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 3
+    assert all(sorted(t.intermediate_values) == [3] for t in study.trials)
+    assert summary.pruned == 0
