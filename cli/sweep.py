@@ -178,8 +178,18 @@ def run(args: argparse.Namespace) -> int:
     name, root = summary.study_name, args.root
     at_storage = _store_option("--storage", storage, default_storage(root), root)
     at_tracking = _store_option("--tracking-uri", tracking, default_tracking_uri(root), root)
-    pruned = f" ({summary.pruned} of them pruned)" if summary.pruned else ""
-    print(f"\nstudy {name!r}: {summary.finished} trials finished{pruned}")
+    parts = [
+        f"{n} of them {what}"
+        for n, what in ((summary.pruned, "pruned"), (summary.failed, "failed"))
+        if n
+    ]
+    more = f" ({', '.join(parts)})" if parts else ""
+    print(f"\nstudy {name!r}: {summary.finished} trials finished{more}")
+    if summary.failed:
+        print(
+            f"failed trials and why: lander export {name} --all{_root_option(args.root)}",
+            file=sys.stderr,
+        )
     if summary.best_value is not None:
         print(f"best loss {summary.best_value:.4f} with {summary.best_params}")
     print(f"Optuna storage: {mask_url(summary.storage)}")

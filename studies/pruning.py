@@ -55,6 +55,8 @@ def make_pruner(
             f"pruner {kind!r} takes no argument {', '.join(map(repr, unknown))}; "
             f"allowed: {['type', 'report_every', *allowed]}"
         )
+    for name, value in arguments.items():
+        _check_type(kind, name, value)
     args = dict(arguments)
     if kind == "hyperband":
         args.setdefault("min_resource", report_every)
@@ -65,6 +67,25 @@ def make_pruner(
         return PRUNERS[kind](**args)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"pruner {kind!r}: {exc}") from None
+
+
+def _check_type(kind: str, name: str, value: Any) -> None:
+    """Refuse a value of the wrong type for a pruner argument: Optuna checks some only when
+    it first prunes, in the middle of a sweep."""
+    annotation = inspect.signature(PRUNERS[kind]).parameters[name].annotation
+    text = annotation.__name__ if isinstance(annotation, type) else str(annotation)
+    allowed = [t.strip() for t in text.replace("'", "").split("|")]
+    is_number = isinstance(value, int | float) and not isinstance(value, bool)
+    ok = (
+        ("int" in allowed and isinstance(value, int) and not isinstance(value, bool))
+        or ("float" in allowed and is_number)
+        or ("str" in allowed and value == "auto")
+        or ("bool" in allowed and isinstance(value, bool))
+    )
+    if not ok:
+        words = {"int": "an integer", "float": "a number", "str": "'auto'", "bool": "true/false"}
+        expected = " or ".join(words.get(t, t) for t in allowed)
+        raise ValueError(f"{name} = {value!r} is not {expected}; allowed: {expected}")
 
 
 __all__ = ["CURVE_PRUNERS", "PRUNERS", "make_pruner", "pruner_arguments"]

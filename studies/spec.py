@@ -378,6 +378,11 @@ def _check_pruner(spec: StudySpec, kind: AgentKind, source: str) -> None:
             f"{source}: parallel.seed_waves: {waves} with the {p.type!r} pruner, which "
             "prunes on learning curves; allowed: 1 (or pruner type = 'wilcoxon')"
         )
+    if p.type != "wilcoxon" and spec.loss == "area" and p.report_every < 2:
+        raise SpecError(
+            f"{source}: pruner.report_every: 1 with loss = 'area' (the area under a curve "
+            f"needs 2 episodes); allowed: 2 to {spec.episodes}"
+        )
     if p.report_every > spec.episodes:
         raise SpecError(
             f"{source}: pruner.report_every: {p.report_every} is more than the "

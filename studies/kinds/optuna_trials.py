@@ -57,6 +57,8 @@ class SweepSummary:
     """Why the study ended before its trial count (e.g. no unseen configuration left)."""
     pruned: int = 0
     """Of the trials that count, how many the pruner stopped."""
+    failed: int = 0
+    """Of the trials that count, how many failed (crashed or diverged)."""
 
 
 @dataclass
@@ -125,6 +127,11 @@ class OptunaKind(UnitKind):
         """How many trials of the study count (see :func:`~studies.kinds.optuna_study.counted`)."""
         assert self.study is not None
         return len(counted(self.study.get_trials(deepcopy=False)))
+
+    def failed(self) -> int:
+        """How many of the trials that count failed (crashed or diverged)."""
+        assert self.study is not None
+        return sum(t.state == TrialState.FAIL for t in counted(self.study.get_trials()))
 
     def pruned(self) -> int:
         """How many trials the pruner stopped."""
@@ -434,6 +441,7 @@ class OptunaKind(UnitKind):
             {} if best is None else dict(best.params),
             self.stopped,
             self.pruned(),
+            self.failed(),
         )
 
 

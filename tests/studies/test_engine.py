@@ -320,6 +320,7 @@ def test_a_diverged_seed_fails_its_trial_with_the_reason(tmp_path):
     )
     summary = run_sweep(spec, SweepOptions(root=tmp_path))
     assert summary.finished == 2  # a failed trial counts as finished; the study goes on
+    assert summary.failed == 1 and summary.pruned == 0
     study = optuna.load_study(study_name="diverging", storage=open_storage(summary.storage))
     by_lr = {t.params["lr"]: t for t in study.get_trials()}
     bad, good = by_lr[1e30], by_lr[1e-3]

@@ -66,6 +66,16 @@ BASE: dict[str, Any] = {
             "allowed: set type",
         ),
         (
+            {"type": "hyperband", "report_every": 10, "reduction_factor": "three"},
+            "reward-optimised",
+            "s.toml: pruner: reduction_factor = 'three' is not an integer; allowed: an integer",
+        ),
+        (
+            {"type": "median", "report_every": 10, "n_startup_trials": 2.5},
+            "reward-optimised",
+            "s.toml: pruner: n_startup_trials = 2.5 is not an integer; allowed: an integer",
+        ),
+        (
             {"type": "wilcoxon"},
             "reward-optimised",
             "s.toml: parallel.seed_waves: the wilcoxon pruner decides between seed waves; "
@@ -307,3 +317,15 @@ def test_a_trial_at_its_last_report_is_never_pruned(tmp_path: Path) -> None:
     assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 3
     assert all(sorted(t.intermediate_values) == [3] for t in study.trials)
     assert summary.pruned == 0
+
+
+def test_the_area_loss_needs_two_episodes_per_report() -> None:
+    data = {**BASE, "loss": "area", "pruner": {"type": "median", "report_every": 1}}
+    with pytest.raises(SpecError) as err:
+        parse_spec(data, "s.toml")
+    assert str(err.value) == (
+        "s.toml: pruner.report_every: 1 with loss = 'area' (the area under a curve needs 2 "
+        "episodes); allowed: 2 to 50"
+    )
+    data["pruner"]["report_every"] = 2
+    assert parse_spec(data).pruner.report_every == 2
