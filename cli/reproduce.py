@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 import textwrap
 from pathlib import Path
 from typing import Any
@@ -120,7 +121,8 @@ def describe(entry: Entry, wired: bool) -> list[str]:
 def listing() -> str:
     """Every ID with what it needs at each scale."""
     head = textwrap.wrap(
-        "lander reproduce ID [--scale full|reduced|smoke] [--out DIR] regenerates one of "
+        "lander reproduce ID [--scale full|reduced|smoke] [--out DIR] [--ray-address A] "
+        "regenerates one of "
         "these beside the thesis's numbers. Scales: full = the thesis's budget; reduced = "
         "at most about 2 hours on 2 cores (the default); smoke = seconds. Times are "
         "estimates for a 2-core machine.",
@@ -138,6 +140,19 @@ def run(args: argparse.Namespace) -> int:
     check_wired(args.id, scale)  # before any work or any file
     check_ray_address(args.ray_address)
     command = shlex.join(["lander", "reproduce", args.id, "--scale", scale, "--out", str(args.out)])
+    after: list[str] = []
+    todo = list(CATALOGUE[args.id].after)
+    while todo:  # everything it builds on, nearest last
+        upstream = todo.pop()
+        if upstream not in after:
+            after.insert(0, upstream)
+            todo += CATALOGUE[upstream].after
+    if after:
+        print(
+            f"lander reproduce: {args.id} builds on {', '.join(after)}: they run first, or are "
+            f"read back from {args.out / 'stores' / scale} if they ran",
+            file=sys.stderr,
+        )
     bars = Bars()
     context = RunContext(scale, stores_folder(args.out.absolute(), scale), args.ray_address, bars)
     try:
