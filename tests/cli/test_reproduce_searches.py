@@ -16,7 +16,10 @@ from tests.cli.test_reproduce_training import _check_table
 pytestmark = pytest.mark.usefixtures("local_ray")
 
 
-@pytest.mark.parametrize(("result_id", "tested_as"), [("4.3", "4.4"), ("4.6", "4.7")])
+@pytest.mark.parametrize(
+    ("result_id", "tested_as"),
+    [("4.3", "4.4"), pytest.param("4.6", "4.7", marks=pytest.mark.slow)],  # 4.3's runner
+)
 def test_a_search_table_at_smoke_scale(
     result_id: str, tested_as: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -70,8 +70,18 @@ def table_4_4(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     return out, buffer.getvalue()
 
 
+SLOW = pytest.mark.slow  # the same runner as 4.4's; the default run keeps under 15 minutes
+
+
 @pytest.mark.parametrize(
-    ("result_id", "seeds"), [("4.4", 2), ("4.7", 2), ("5.4", 2), ("A.3", 2), ("4.5", 1)]
+    ("result_id", "seeds"),
+    [
+        ("4.4", 2),
+        pytest.param("4.7", 2, marks=SLOW),
+        pytest.param("5.4", 2, marks=SLOW),
+        pytest.param("A.3", 2, marks=SLOW),
+        pytest.param("4.5", 1, marks=SLOW),
+    ],
 )
 def test_smoke_scale_writes_the_table_beside_the_thesis(
     result_id: str,
