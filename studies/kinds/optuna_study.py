@@ -146,12 +146,16 @@ def _grid_size(grid: dict[str, list[Any]]) -> int:
     return len({_key(p) for p in points})
 
 
-def grid_done(study: optuna.Study, spec: StudySpec) -> str | None:
-    """Why a grid study has nothing left (every point ran or is running), or None."""
+def grid_done(study: optuna.Study, spec: StudySpec, live_running: bool = True) -> str | None:
+    """Why a grid study has nothing left (every point ran or is running), or None.
+
+    ``live_running=False`` before a driver starts: its RUNNING trials are then those of a
+    killed driver (the lease says none is alive), to be re-run, so they do not count.
+    """
     if spec.kind != "grid" or spec.sampler.allow_repeats:
         return None
     trials = study.get_trials(deepcopy=False)
-    running = [t for t in trials if t.state == TrialState.RUNNING]
+    running = [t for t in trials if t.state == TrialState.RUNNING] if live_running else []
     size = _grid_size(spec.grid)
     seen = {_key(t.params) for t in counted(trials) + running}
     return f"all {size} points of the grid have been run" if len(seen) >= size else None

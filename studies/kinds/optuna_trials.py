@@ -143,7 +143,8 @@ class OptunaKind(UnitKind):
         if self.counted() >= self.n_trials:
             return True
         assert self.study is not None
-        self.stopped = grid_done(self.study, self.spec)
+        # before the engine starts, RUNNING trials are a killed driver's: they will re-run
+        self.stopped = grid_done(self.study, self.spec, live_running=False)
         return self.stopped is not None
 
     def best_trial(self) -> FrozenTrial | None:
