@@ -20,6 +20,25 @@ def _state(t: Any) -> str:
     return str(t.state.name)
 
 
+def load_stored_study(study_name: str, storage: str) -> Any:
+    """An existing study of an existing storage, opened without creating either.
+
+    Raises:
+        StudyError: the storage does not exist, or has no such study (the message lists
+            the studies it has).
+    """
+    import optuna
+
+    store = open_storage(storage, create=False)
+    names = sorted(optuna.get_all_study_names(store))
+    if study_name not in names:
+        raise StudyError(
+            f"study {study_name!r} is not in {mask_url(storage)}; studies there: "
+            f"{', '.join(names) if names else '(none)'}"
+        )
+    return optuna.load_study(study_name=study_name, storage=store)
+
+
 def trials_frame(study_name: str, storage: str, include_all: bool = False) -> tuple[Any, Any]:
     """The study and its trials as a DataFrame with readable columns (read-only).
 
@@ -32,17 +51,9 @@ def trials_frame(study_name: str, storage: str, include_all: bool = False) -> tu
         StudyError: the storage does not exist, or has no such study (the message lists
             the studies it has).
     """
-    import optuna
     import pandas as pd
 
-    store = open_storage(storage, create=False)
-    names = sorted(optuna.get_all_study_names(store))
-    if study_name not in names:
-        raise StudyError(
-            f"study {study_name!r} is not in {mask_url(storage)}; studies there: "
-            f"{', '.join(names) if names else '(none)'}"
-        )
-    study = optuna.load_study(study_name=study_name, storage=store)
+    study = load_stored_study(study_name, storage)
     trials = study.get_trials(deepcopy=False)
     if not include_all:
         trials = [t for t in trials if t.state.name == "COMPLETE"]
@@ -73,4 +84,4 @@ def trials_frame(study_name: str, storage: str, include_all: bool = False) -> tu
     return study, frame.dropna(axis="columns", how="all").reset_index(drop=True)
 
 
-__all__ = ["trials_frame"]
+__all__ = ["load_stored_study", "trials_frame"]

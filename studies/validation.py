@@ -52,7 +52,7 @@ from lander.vocabulary import (
     derive_rng,
 )
 from studies.errors import StudyError
-from studies.stores import mask_url, open_storage, open_tracking
+from studies.stores import mask_url, open_tracking
 
 if TYPE_CHECKING:
     import numpy as np
@@ -268,18 +268,10 @@ def plan_validation(
         StudyError, ValueError: bad input or a store that cannot be read (one line);
             nothing is written.
     """
-    import optuna
-
     from studies.kinds.optuna_study import FINGERPRINT_ATTR
+    from studies.trials import load_stored_study
 
-    store = open_storage(storage, create=False)
-    names = sorted(optuna.get_all_study_names(store))
-    if study_name not in names:
-        raise StudyError(
-            f"study {study_name!r} is not in {mask_url(storage)}; studies there: "
-            f"{', '.join(names) if names else '(none)'}"
-        )
-    study = optuna.load_study(study_name=study_name, storage=store)
+    study = load_stored_study(study_name, storage)
     trials = study.get_trials(deepcopy=False)
     complete = ranked_complete(trials)
     if not complete:

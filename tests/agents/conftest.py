@@ -54,3 +54,23 @@ def slow_descent_env(push_z_n: float = -80.0) -> EnvConfig:
         disturbance_mean_n=(0.0, 0.0, push_z_n),
         disturbance_std_n=(100.0, 100.0, 0.0),
     )
+
+
+def eqlm_memories(trainer, env: EnvConfig):
+    """The EQLM memories of a trained DQN's seed 0: its replay memory, then synthetic
+    random and demonstration memories (300 and 200 transitions): (agent, random, demos)."""
+    from agents.eqlm_agent import Memory
+
+    size = trainer.memory.size
+    mem = Memory(
+        trainer.memory.obs[0, :size].numpy(),
+        trainer.memory.action[0, :size].numpy(),
+        trainer.memory.reward[0, :size].numpy().astype(float),
+        trainer.memory.next_obs[0, :size].numpy(),
+        trainer.memory.done[0, :size].numpy().astype(float),
+    )
+    d = synthetic_demos(env, 200, seed=1)
+    demo = Memory(d.obs, d.action, d.reward, d.next_obs, d.terminated.astype(float))
+    r = synthetic_demos(env, 300, seed=2)
+    rand = Memory(r.obs, r.action, r.reward, r.next_obs, r.terminated.astype(float))
+    return mem, rand, demo

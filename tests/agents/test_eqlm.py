@@ -12,10 +12,10 @@ from agents.eqlm import (
     init_regularised,
     init_thesis,
 )
-from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, agent_test_tables, run_online
+from agents.eqlm_agent import EQLMAgents, EQLMConfig, agent_test_tables, run_online
 from lander.config import make_config
 
-from .conftest import slow_descent_env, synthetic_demos
+from .conftest import eqlm_memories, slow_descent_env
 from .test_dqn import SMALL
 
 
@@ -112,18 +112,7 @@ def _agents(init="regularised", update_seeds=(0, 1), hidden=(16, 12), observatio
     env = make_config("disturbed", observation=observation)
     trainer = DQNTrainer(SMALL.replace(hidden=hidden), env, [0, 1], 2)
     trainer.run()
-    size = trainer.memory.size
-    mem = Memory(
-        trainer.memory.obs[0, :size].numpy(),
-        trainer.memory.action[0, :size].numpy(),
-        trainer.memory.reward[0, :size].numpy().astype(float),
-        trainer.memory.next_obs[0, :size].numpy(),
-        trainer.memory.done[0, :size].numpy().astype(float),
-    )
-    d = synthetic_demos(env, 200, seed=1)
-    demo = Memory(d.obs, d.action, d.reward, d.next_obs, d.terminated.astype(float))
-    r = synthetic_demos(env, 300, seed=2)
-    rand = Memory(r.obs, r.action, r.reward, r.next_obs, r.terminated.astype(float))
+    mem, rand, demo = eqlm_memories(trainer, env)
     params = [p.detach().clone() for p in trainer.params]
     config = EQLMConfig(init=init, n_init=100, gamma=SMALL.gamma)
     return EQLMAgents.from_pretrained(

@@ -9,10 +9,10 @@ import numpy as np
 import pandas as pd
 
 from agents.dqn import DQNTrainer
-from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, run_online
+from agents.eqlm_agent import EQLMAgents, EQLMConfig, run_online
 from lander.config import make_config
 
-from .conftest import synthetic_demos
+from .conftest import eqlm_memories
 from .test_dqn import SMALL
 
 # (init seed, update seed, training-env seed, test-env seed) of three agents; the first is
@@ -24,18 +24,7 @@ def _pretrained():
     env = make_config("disturbed", observation="raw")
     trainer = DQNTrainer(SMALL, env, [0], 2)
     trainer.run()
-    size = trainer.memory.size
-    mem = Memory(
-        trainer.memory.obs[0, :size].numpy(),
-        trainer.memory.action[0, :size].numpy(),
-        trainer.memory.reward[0, :size].numpy().astype(float),
-        trainer.memory.next_obs[0, :size].numpy(),
-        trainer.memory.done[0, :size].numpy().astype(float),
-    )
-    d = synthetic_demos(env, 200, seed=1)
-    demo = Memory(d.obs, d.action, d.reward, d.next_obs, d.terminated.astype(float))
-    r = synthetic_demos(env, 300, seed=2)
-    rand = Memory(r.obs, r.action, r.reward, r.next_obs, r.terminated.astype(float))
+    mem, rand, demo = eqlm_memories(trainer, env)
     params = [p.detach().clone() for p in trainer.params]
     target = [p.detach().clone() for p in trainer.target]
     return env, params, target, mem, rand, demo

@@ -8,21 +8,12 @@ from pathlib import Path
 import pytest
 from mlflow.tracking import MlflowClient
 
-from agents.config import DQNConfig
 from agents.dqn import DQNTrainer
 from lander.config import make_config
 from studies.worker import SeedTask, checkpoint_key, train_seed_batch
+from tests.agents.test_dqn import SMALL
 
-AGENT = DQNConfig(
-    hidden=(16, 12),
-    lr=1e-3,
-    target_sync_steps=10,
-    eps_start=0.5,
-    eps_decay_episodes=4,
-    gamma=0.9,
-    batch_size=8,
-    replay_capacity=2000,
-)
+AGENT = SMALL  # the small DQN of the agents' tests
 ENV = make_config("nominal")
 SEEDS = [0, 1]
 EPISODES = 4
