@@ -182,13 +182,14 @@ def search_runner(result_id: str) -> Runner:
         measured: list[Measured] = []
         notes = []
         for search in searches:
-            spec = _run(context, search_spec(result_id, search, context.scale), search.spec)
+            searched = search_spec(result_id, search, context.scale)
+            spec = _run(context, searched, search.spec)
             params, loss, number = _best_params(spec, options.storage)
             agent, env = spec.configs(params)
             chosen[search.key] = {**agent.to_dict(), "tmax_xy_n": env.tmax_xy_n}
             losses[search.key] = (number, loss)
             retrain = {
-                **search_spec(result_id, search, context.scale),
+                **searched,
                 "name": f"reproduce-{result_id}-{search.key}-{context.scale}-chosen",
                 "kind": "grid",
                 "test_episodes": work.count("test episodes"),
