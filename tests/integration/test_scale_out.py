@@ -22,6 +22,8 @@ import pytest
 from mlflow.tracking import MlflowClient
 from optuna.trial import TrialState
 
+from studies.ray_reaper import reap
+
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
 PG_USER = "lander_pg"
@@ -139,10 +141,14 @@ def ray_cluster(tmp_path_factory):
         capture_output=True,
     )
     subprocess.run(
-        [ray, "start", f"--address=127.0.0.1:{port}", *common], check=True, capture_output=True
+        [ray, "start", f"--address=127.0.0.1:{port}", f"--temp-dir={temp}", *common],
+        check=True,
+        capture_output=True,
     )
     yield f"127.0.0.1:{port}"
-    subprocess.run([ray, "stop", "--force"], capture_output=True)
+    # Only this cluster's processes: `ray stop` would kill every Ray on the machine,
+    # a user's sweep running beside the tests included.
+    reap(str(temp))
 
 
 def test_sweep_through_postgres_mlflow_server_and_two_ray_nodes(
