@@ -15,6 +15,7 @@ from cli import options
 from cli.args import port
 from cli.serve import check_port_free, run_server
 from studies.stores import default_storage, mask_url, open_storage
+from studies.trials import load_stored_study
 
 _STORAGE_ENV = "LANDER_DASHBOARD_STORAGE"
 """How the dashboard child gets its storage URL (not argv, where `ps` would show it)."""
@@ -31,20 +32,9 @@ def add_parser(sub: Any) -> None:
     d.set_defaults(func=run)
 
 
-def study_names(storage: Any) -> list[str]:
-    """The names of the studies in an Optuna storage, sorted."""
-    import optuna
-
-    return sorted(s.study_name for s in optuna.get_all_study_summaries(storage))
-
-
 def run(args: argparse.Namespace) -> int:
     url = args.storage or default_storage(args.root)
-    names = study_names(open_storage(url, create=False))
-    if args.study not in names:
-        raise ValueError(
-            f"study {args.study!r} is not in {mask_url(url)}; studies there: {names or 'none'}"
-        )
+    load_stored_study(args.study, url)  # refuses a missing storage or study, in one line
     check_port_free(args.port)
     print(
         f"optuna-dashboard for study {args.study!r} on http://127.0.0.1:{args.port} "

@@ -79,7 +79,7 @@ CASES = {
     "pareto out is a folder": ([*P, "--out", "."], "argument --out: . is a folder"),
     "dashboard unknown study": (
         ["dashboard", "nope", "--storage", "{storage}"],
-        "studies there: ['known']",
+        "studies there: known",
     ),
     "dashboard port 0": (["dashboard", "known", "--storage", "{storage}", "--port", "0"], "--port"),
     "dashboard port too big": (
