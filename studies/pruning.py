@@ -16,6 +16,7 @@ resource-based pruner is given no bounds, they are the spec's: ``min_resource`` 
 from __future__ import annotations
 
 import inspect
+import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -64,7 +65,9 @@ def make_pruner(
     if kind == "successive-halving":
         args.setdefault("min_resource", report_every)
     try:
-        return PRUNERS[kind](**args)
+        with warnings.catch_warnings():  # WilcoxonPruner is marked experimental in Optuna 4
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return PRUNERS[kind](**args)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"pruner {kind!r}: {exc}") from None
 

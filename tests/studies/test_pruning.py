@@ -3,6 +3,7 @@ pruner must prune (PRUNED trials, cancelled tasks, tagged runs, the same pruned 
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -129,6 +130,14 @@ def test_resource_pruners_default_to_the_spec_budget() -> None:
     assert pruner._max_resource == 50
     assert "pruner" in spec.fingerprint()
     assert "pruner" not in parse_spec(BASE).fingerprint()  # stored studies keep matching
+
+
+def test_the_wilcoxon_pruner_is_built_without_an_experimental_warning() -> None:
+    data = {**BASE, "pruner": {"type": "wilcoxon"}, "parallel": {"seed_waves": 2}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a sweep's console should not print Optuna's warning
+        pruner = parse_spec(data).make_pruner()
+    assert isinstance(pruner, optuna.pruners.WilcoxonPruner)
 
 
 def _sweep(root: Path, capsys: pytest.CaptureFixture[str]) -> str:
