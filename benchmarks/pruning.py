@@ -1,6 +1,6 @@
 """Hyperband pruning against none on a reduced chapter-4 study: env steps, time, held-out loss.
 
-    python benchmarks/pruning.py [--quick] [--json FILE] [--root DIR] [--pruners P,...]
+    python benchmarks/pruning.py [--quick] [--json FILE] [--root DIR [--resume]] [--pruners P,...]
 
 The study is studies/specs/ch4-shaped-reward.toml made smaller: TPE over the same nine DQN
 hyperparameters and ranges, the reward-optimised preset for the rest, the shaped state at
@@ -35,7 +35,9 @@ held-out loss and CI: the best trial trained again on the held-out seeds and sco
 the study's loss, through the APIs ``lander validate STUDY --top-k 1 --seeds A-B`` runs
 (:func:`studies.validation.plan_validation` and the engine over
 :class:`studies.kinds.validation.ValidationKind`). Stores are SQLite files under --root
-(default: a temporary folder, removed at the end).
+(default: a temporary folder, removed at the end); each finished run leaves
+``ROOT/<study>/run.json``, and ``--resume`` on the same --root keeps those runs and redoes
+the others from a clean folder, so a run of hours survives a killed session.
 
 Target (issue #16): ``steps_ratio_hyperband`` (unpruned env steps / Hyperband env steps,
 summed over the sampler seeds) >= 3, with Hyperband's best held-out loss inside the
@@ -52,6 +54,7 @@ trials (two --quick runs of the same unpruned study here took 45,073 and 44,867 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import statistics
@@ -245,6 +248,27 @@ def run_one(size: Size, pruner: str, sampler_seed: int, root: Path) -> dict[str,
     }
 
 
+RUN_FILE = "run.json"
+
+
+def resumed_or_run(size: Size, pruner: str, sampler_seed: int, root: Path) -> dict[str, Any]:
+    """A run finished by an earlier invocation on the same --root (its ``run.json``), or
+    the run done now from a clean folder (a run killed half-way starts again: its wall
+    time would otherwise count only the part after the resume)."""
+    folder = root / make_spec(size, pruner, sampler_seed, seeds_per_task=size.seeds).name
+    done = folder / RUN_FILE
+    if done.exists():
+        print(f"== {folder.name}: finished by an earlier invocation ({done})", flush=True)
+        result: dict[str, Any] = json.loads(done.read_text())
+        return result
+    shutil.rmtree(folder, ignore_errors=True)
+    result = run_one(size, pruner, sampler_seed, root)
+    partial = done.with_suffix(".part")
+    partial.write_text(json.dumps(result, indent=2))
+    partial.replace(done)
+    return result
+
+
 def key(pruner: str) -> str:
     return "unpruned" if pruner == "none" else pruner.replace("-", "_")
 
@@ -300,10 +324,18 @@ def main() -> None:
         default=["hyperband"],
         help=f"pruners to compare with none, comma-separated; allowed: {', '.join(PRUNERS)}",
     )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="with --root: keep the runs an earlier invocation finished there, redo the rest",
+    )
     args = p.parse_args()
-    if args.root is not None and args.root.exists() and any(args.root.iterdir()):
+    if args.resume and args.root is None:
+        p.error("--resume needs --root (the folder of the runs to keep)")
+    used = args.root is not None and args.root.exists() and any(args.root.iterdir())
+    if used and not args.resume:
         # Stored studies would resume (nothing to run) and time nothing.
-        p.error(f"--root {args.root}: not empty; allowed: a new or empty folder")
+        p.error(f"--root {args.root}: not empty; allowed: a new or empty folder, or --resume")
     size = QUICK if args.quick else FULL
     import ray
 
@@ -322,7 +354,7 @@ def main() -> None:
     try:
         for seed in size.sampler_seeds:
             for pruner in ["none", *args.pruners]:
-                runs.append(run_one(size, pruner, seed, root.resolve()))
+                runs.append(resumed_or_run(size, pruner, seed, root.resolve()))
     finally:
         ray.shutdown()
         if args.root is None:
