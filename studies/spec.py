@@ -25,13 +25,17 @@ from pydantic import (
     model_validator,
 )
 
-from agents.config import PRESET_ENVIRONMENTS, AgentConfigError
+from agents.config import PRESET_ENVIRONMENTS, AgentConfigError, DQNConfig
 from agents.search_space import ParamSpec, check_space, extreme_points
 from lander.config import SCENARIOS, ConfigError, EnvConfig, make_config
+from studies.spec_pbt import PBTSpec, check_pbt
 
 if TYPE_CHECKING:
     from agents.registry import AgentKind
 
+
+DEVICES = ("cpu", "cuda", "mps")
+"""What ``[parallel] device`` may name."""
 
 PRESET_PARAM = "preset"
 """The grid or search parameter that names a trial's hyperparameter set."""
@@ -91,6 +95,103 @@ class ParallelSpec(_Model):
     """0: a seed task keeps nothing until it ends (a killed one retrains from the start);
     N: it checkpoints every N environment steps under ``ROOT/checkpoints/<study>/`` and a
     task rerun after a kill resumes there, bit for bit (agents with checkpoints: DQN)."""
+    trials_per_program: int = Field(1, ge=1)
+    """DQN: train this many trials, each with its seeds, as one batched program in one Ray
+    task (:mod:`agents.population`; TPE asks them together, with ``constant_liar``); 1:
+    each trial's seed batches train on their own, as ever."""
+    device: Literal["cpu", "cuda", "mps"] = "cpu"
+    """Where a program's networks train (the environments stay on the host); other than
+    ``cpu``, every trial trains as a program (of one, if ``trials_per_program`` is 1), and
+    ``cuda`` asks Ray for one GPU per program."""
+    population_layout: Literal["padded", "grouped"] = "padded"
+    """``padded``: one program, every network padded to the search space's (or grid's)
+    upper bounds, so that a trial's numbers never depend on its mates; ``grouped``: one
+    program per layer-size tuple, no padded units (it pays when the layer sizes are fixed)."""
+
+    @field_validator("device", "population_layout", mode="before")
+    @classmethod
+    def _known_choice(cls, value: Any, info: Any) -> Any:
+        allowed = {"device": DEVICES, "population_layout": ("padded", "grouped")}[info.field_name]
+        if value not in allowed:
+            raise ValueError(f"{value!r} is unknown; allowed: {list(allowed)}")
+        return value
+
+    @property
+    def population(self) -> bool:
+        """Whether trials train as population programs (:mod:`studies.population_task`)."""
+        return self.trials_per_program > 1 or self.device != "cpu"
+
+    @staticmethod
+    def available_devices() -> list[str]:
+        """The devices this machine's torch can train on."""
+        import torch
+
+        found = ["cpu"]
+        if torch.cuda.is_available():
+            found.append("cuda")
+        if torch.backends.mps.is_available():
+            found.append("mps")
+        return found
+
+    def check(self, spec: StudySpec, kind: AgentKind, source: str) -> None:
+        """Refuse a population setting the study cannot use (one :class:`SpecError` line).
+
+        A program is one Ray task, so what stops or splits a trial's own tasks (a
+        pruner, seed waves, checkpoints of seed tasks) is refused with it rather than
+        half done; TPE with ``constant_liar = false`` is refused because the program's
+        trials are asked before any is told, and without the liar TPE draws them all from
+        one unchanged model.
+        """
+        if not self.population:
+            return
+        if self.trials_per_program > 1:
+            what = f"parallel.trials_per_program: {self.trials_per_program}"
+            allowed = "allowed: 1"
+        else:
+            what, allowed = f"parallel.device: {self.device!r}", "allowed: 'cpu'"
+        if spec.kind not in ("tpe", "grid"):
+            raise SpecError(
+                f"{source}: {what} with kind = {spec.kind!r}; {allowed} (programs of "
+                "trials are for 'tpe' and 'grid' studies)"
+            )
+        if not issubclass(kind.config_type, DQNConfig):
+            raise SpecError(
+                f"{source}: {what} with the {kind.name} agent (agent.preset = "
+                f"{spec.agent.preset!r}); {allowed} (populations train DQN agents only)"
+            )
+        if spec.pruner.active:
+            raise SpecError(
+                f"{source}: {what} with the {spec.pruner.type!r} pruner (a program's trials "
+                f"share one task, which a pruner cannot stop for one of them); {allowed} or "
+                "pruner type = 'none'"
+            )
+        for name, value in (
+            ("seed_waves", self.seed_waves),
+            ("checkpoint_every_steps", self.checkpoint_every_steps),
+        ):
+            if value != ParallelSpec.model_fields[name].default:
+                raise SpecError(
+                    f"{source}: {what} with parallel.{name} = {value} (seed tasks only); "
+                    f"{allowed} or parallel.{name} = {ParallelSpec.model_fields[name].default}"
+                )
+        if spec.kind == "tpe" and self.trials_per_program > 1 and not spec.sampler.constant_liar:
+            raise SpecError(
+                f"{source}: sampler.constant_liar: false with {what} (TPE asks a program's "
+                "trials before it tells any; without the liar it draws them from one "
+                "unchanged model); allowed: true"
+            )
+        available = self.available_devices()
+        if self.device not in available:
+            raise SpecError(
+                f"{source}: parallel.device: {self.device!r} is not available on this "
+                f"machine; available: {available}"
+            )
+        from studies.population_task import population_bounds
+
+        try:
+            population_bounds(spec)
+        except (AgentConfigError, ValueError) as exc:
+            raise SpecError(f"{source}: parallel.population_layout: {exc}") from None
 
 
 class PrunerSpec(BaseModel):
@@ -116,7 +217,7 @@ class PrunerSpec(BaseModel):
 
 class StudySpec(_Model):
     name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.\-]+$")
-    kind: Literal["tpe", "grid"]
+    kind: Literal["tpe", "grid", "pbt"]
     agent: AgentSpec = AgentSpec()
     env: EnvSpec = EnvSpec()
     seeds: list[int] | int = 8
@@ -143,6 +244,8 @@ class StudySpec(_Model):
     bootstrap: BootstrapSpec = BootstrapSpec()
     parallel: ParallelSpec = ParallelSpec()
     pruner: PrunerSpec = PrunerSpec()
+    pbt: PBTSpec | None = None
+    """``kind = "pbt"``: the population and its scheduler (:mod:`studies.spec_pbt`)."""
     storage: str | None = None
     tracking_uri: str | None = None
 
@@ -260,6 +363,8 @@ class StudySpec(_Model):
             "batch_total": self.batch_total,
             "demos": None if self.demos is None else Path(self.demos).name,
         }
+        if self.pbt is not None:  # a population's members are scheduled by it
+            data["pbt"] = self.pbt.model_dump()
         if self.pruner.active:  # which trials complete depends on it (absent: none)
             data["pruner"] = self.pruner.model_dump()
         return dict(json.loads(json.dumps(data)))
@@ -299,7 +404,11 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         check_env_id(spec.agent.preset, spec.env.id)
     except AgentConfigError as exc:
         raise SpecError(f"{source}: env.id: {exc}") from None
+    problem = check_pbt(spec, kind)
+    if problem is not None:
+        raise SpecError(f"{source}: {problem}")
     _check_pruner(spec, kind, source)
+    spec.parallel.check(spec, kind, source)
     if spec.search_space_fn is not None and spec.search_space_fn != kind.search_space_name:
         raise SpecError(
             f"{source}: search_space_fn: {spec.search_space_fn!r} is not registered for "
@@ -310,11 +419,11 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         env.replace(**spec.test_env)
     except (ConfigError, ValueError) as exc:
         raise SpecError(f"{source}: overrides: {exc}") from None
-    where = "search_space" if spec.kind == "tpe" else "grid"
+    where = "grid" if spec.kind == "grid" else "search_space"
     try:
         names = (
             [p.target(n) for n, p in spec.search_space.items()]
-            if spec.kind == "tpe"
+            if spec.kind != "grid"
             else list(spec.grid)
         )
         for name in names:

@@ -106,13 +106,13 @@ class SeedTaskResult:
 def train_seed_batch(task: SeedTask) -> SeedTaskResult:
     """Train ``task.seeds`` together, log each seed as an MLflow child run, return losses."""
     t0 = time.perf_counter()
-    kind, agent, env, demos = _setup(task)
+    kind, agent, env, demos = setup_task(task)
     started = _now()
     if task.checkpoint_dir is not None and kind.checkpoints is not None:
         result = _train_from_checkpoints(task, kind.checkpoints, agent, env, demos)
     else:
         result = kind.train(agent, env, task.seeds, task.episodes, demos)
-    return _record(task, kind, env, result, started, t0)
+    return record_seeds(task, kind, env, result, started, t0)
 
 
 @dataclass(frozen=True)
@@ -141,7 +141,7 @@ def train_seed_batch_reporting(
     records the curves the reports carried (:func:`record_partial`).
     """
     t0 = time.perf_counter()
-    kind, agent, env, demos = _setup(task)
+    kind, agent, env, demos = setup_task(task)
     checkpoints = kind.checkpoints
     if checkpoints is None:
         raise ValueError(f"the {kind.name} agent cannot report learning curves (no stepping)")
@@ -177,10 +177,10 @@ def train_seed_batch_reporting(
             saved_at = trainer.global_step
     if folder is not None:
         trainer.save_checkpoint(folder)
-    return _record(task, kind, env, checkpoints.output(trainer), started, t0)
+    return record_seeds(task, kind, env, checkpoints.output(trainer), started, t0)
 
 
-def _setup(task: SeedTask) -> tuple[Any, Any, EnvConfig, Any]:
+def setup_task(task: SeedTask) -> tuple[Any, Any, EnvConfig, Any]:
     """The task's agent kind, agent and environment configs and demonstrations."""
     torch.set_num_threads(task.threads)
     kind = kind_of(task.preset)
@@ -243,10 +243,13 @@ def record_partial(task: SeedTask, rows: list[dict[str, Any]]) -> None:
         client.set_terminated(run_id, "KILLED", end_time=_now())
 
 
-def _record(
+def record_seeds(
     task: SeedTask, kind: Any, env: EnvConfig, result: TrainOutput, started: int, t0: float
 ) -> SeedTaskResult:
-    """Test the trained seeds if asked and log each as an MLflow child run."""
+    """Test the trained seeds if asked and log each as an MLflow child run (under the
+    task's parent run); ``started`` is the runs' start time (ms, when training began) and
+    ``t0`` the ``perf_counter`` at the task's start. Every trainer's output is recorded
+    here: a seed batch's and each member's of a population program."""
     client = MlflowClient(task.tracking_uri)
     frame = result.episodes
     if "seed" not in frame:  # every seed diverged before its first episode ended
@@ -482,4 +485,4 @@ def _log_artifacts(
             client.log_artifact(run_id, str(Path(tmp) / name))
 
 
-__all__ = ["SeedTask", "SeedTaskResult", "train_seed_batch"]
+__all__ = ["SeedTask", "SeedTaskResult", "record_seeds", "setup_task", "train_seed_batch"]

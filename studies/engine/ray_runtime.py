@@ -3,7 +3,9 @@
 A unit's plain function becomes a Ray task with ``max_retries=0`` (a trial's seeds are
 not trained twice behind the driver's back); a generator function becomes a streaming
 generator task that yields the unit's reports and then :class:`Done` with its result
-(see :mod:`studies.kind` for why streaming tasks rather than a reporter actor).
+(see :mod:`studies.kind` for why streaming tasks rather than a reporter actor). A task
+asks Ray for the unit's CPUs and, for a :class:`DeviceUnit`, its GPUs: Ray then runs it
+only where they are free and points ``CUDA_VISIBLE_DEVICES`` at the ones it got.
 """
 
 from __future__ import annotations
@@ -67,6 +69,31 @@ def probe_address(address: str | None) -> None:
         raise StudyError(f"cannot reach Ray at {address!r}: {exc.strerror or exc}") from None
 
 
+@dataclass(frozen=True, eq=False)
+class DeviceUnit(Unit):
+    """A unit whose task needs GPUs besides its CPUs (a population program on CUDA)."""
+
+    num_gpus: float = 0.0
+
+
+def num_gpus(unit: Unit) -> float:
+    """The GPUs a unit's task asks Ray for."""
+    return unit.num_gpus if isinstance(unit, DeviceUnit) else 0.0
+
+
+def check_gpus(needed: float) -> None:
+    """Refuse (one line) units that ask for more GPUs than the whole Ray cluster has: Ray
+    would keep them waiting for ever."""
+    import ray
+
+    have = float(ray.cluster_resources().get("GPU", 0.0))
+    if needed > have:
+        raise StudyError(
+            f"a task asks for {needed:g} GPU and the Ray cluster has {have:g}; allowed: a "
+            "Ray with a GPU (start it on a machine with one), or [parallel] device = 'cpu'"
+        )
+
+
 @dataclass(frozen=True)
 class Done:
     """The last item of a streaming unit's task: the value its generator returned."""
@@ -85,16 +112,23 @@ class Launcher:
     them."""
 
     def __init__(self) -> None:
-        self._remotes: dict[tuple[Any, float, bool], Any] = {}
+        self._remotes: dict[tuple[Any, float, bool, float], Any] = {}
 
     def _remote(
-        self, fn: Callable[..., Any], num_cpus: float, streaming: bool, paced: bool = False
+        self,
+        fn: Callable[..., Any],
+        num_cpus: float,
+        streaming: bool,
+        paced: bool = False,
+        gpus: float = 0.0,
     ) -> Any:
         import ray
 
-        key = (_stream if streaming else fn, num_cpus, paced)
+        key = (_stream if streaming else fn, num_cpus, paced, gpus)
         if key not in self._remotes:
             options: dict[str, Any] = {"num_cpus": num_cpus, "max_retries": 0}
+            if gpus:
+                options["num_gpus"] = gpus
             if streaming:
                 options["num_returns"] = "streaming"
             if paced:  # the generator waits at a yield until the driver took the item
@@ -105,9 +139,9 @@ class Launcher:
     def submit(self, unit: Unit) -> Any:
         """Start ``unit``; returns its ObjectRef (an ObjectRefGenerator if it streams)."""
         if unit.streaming:
-            remote = self._remote(unit.fn, unit.num_cpus, True, unit.paced)
+            remote = self._remote(unit.fn, unit.num_cpus, True, unit.paced, num_gpus(unit))
             return remote.remote(unit.fn, *unit.args)
-        return self._remote(unit.fn, unit.num_cpus, False).remote(*unit.args)
+        return self._remote(unit.fn, unit.num_cpus, False, gpus=num_gpus(unit)).remote(*unit.args)
 
     @staticmethod
     def cancel(ref: Any, force: bool) -> None:
@@ -119,4 +153,12 @@ class Launcher:
             ray.cancel(ref, force=force)
 
 
-__all__ = ["Done", "Launcher", "ensure_ray", "probe_address"]
+__all__ = [
+    "DeviceUnit",
+    "Done",
+    "Launcher",
+    "check_gpus",
+    "ensure_ray",
+    "num_gpus",
+    "probe_address",
+]

@@ -7,6 +7,16 @@ running, and when every unit of a trial is back it reduces the seed losses to th
 loss (upper end of the bootstrap CI), tells Optuna and closes the parent run. Resuming
 keeps finished trials; trials a killed or stopped driver left RUNNING are failed, marked
 ``interrupted`` and their parameters re-enqueued, so nothing counts twice.
+
+With ``[parallel] trials_per_program = P`` > 1 (or a ``device`` other than the CPU) the
+kind asks P trials at once (TPE with ``constant_liar``, so that the P differ; a grid's
+next P points), opens each trial's parent run and hands the engine one population unit
+per ``seeds_per_task`` seeds that carries all P trials (:func:`studies.population_task.
+train_population`, one Ray task, with one GPU on ``cuda``); when the units are back every
+trial is scored and told as above. ``trials_in_flight`` still counts trials (at least one
+program runs). A killed driver's program is recovered as any running trials are: each of
+its trials is failed, marked ``interrupted`` and re-enqueued, and the re-asked trials run
+as a program again.
 """
 
 from __future__ import annotations
@@ -22,13 +32,16 @@ import optuna
 from optuna.exceptions import UpdateFinishedTrialError
 from optuna.trial import FrozenTrial, TrialState
 
+from agents.population import PopulationBounds
 from lander.vocabulary import TAG_PARENT, TAG_PRUNED
+from studies.engine.ray_runtime import DeviceUnit, check_gpus
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
 from studies.kinds.optuna_study import ask_new, counted, grid_done, load_study, tell
 from studies.kinds.seed_tasks import seed_tasks
 from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, open_trial_run
 from studies.losses import bootstrap_random_state, trial_loss
+from studies.population_task import PopulationTask, population_bounds, train_population
 from studies.pruning import CURVE_PRUNERS
 from studies.spec import StudySpec
 from studies.stores import mask_url
@@ -42,6 +55,10 @@ from studies.worker import (
 
 if TYPE_CHECKING:
     from studies.engine.context import Context
+
+
+Opened = tuple[optuna.Trial, str, dict[str, str], Any, Any]
+"""An asked trial with its parent run open: trial, run id, params as logged, agent, env."""
 
 
 @dataclass
@@ -105,6 +122,8 @@ class OptunaKind(UnitKind):
         self.stopped: str | None = None
         self.seeds_done = 0
         self.t0: float | None = None
+        self.bounds: PopulationBounds | None = None
+        """What the study's padded programs pad to (made at the first program)."""
 
     def check(self) -> None:
         spec = self.spec
@@ -182,6 +201,8 @@ class OptunaKind(UnitKind):
     def next_units(self) -> list[Unit]:
         if self.t0 is None:
             self.t0 = time.perf_counter()
+        if self.spec.parallel.population:
+            return self._next_program()
         for running in self.jobs.values():  # the next seed wave of a trial whose wave ended
             done = len(running.results)
             if running.pruned_at is None and done == running.launched < len(running.units):
@@ -206,6 +227,22 @@ class OptunaKind(UnitKind):
     def launch(self) -> TrialJob | None:
         """Ask for one trial, open its parent run and make its units (None: the study
         stops, and ``self.stopped`` says why)."""
+        opened = self._ask_and_open()
+        if opened is None:
+            return None
+        trial, run_id, run_params, agent, env = opened
+        par = self.spec.parallel
+        units = []
+        waves = []
+        for wave in _waves(self.spec.seed_list, par.seed_waves):
+            waves.append(len(range(0, len(wave), par.seeds_per_task)))
+            units += self._units(trial, run_id, run_params, agent, env, wave)
+        return TrialJob(trial, run_id, units, waves=waves)
+
+    def _ask_and_open(self) -> Opened | None:
+        """Ask for one trial and open its parent run: the trial, its run id, the params as
+        logged, its agent and environment configs (None: the study stops, and
+        ``self.stopped`` says why)."""
         assert self.study is not None
         asked = ask_new(self.study, self.spec)
         if isinstance(asked, str):
@@ -226,13 +263,62 @@ class OptunaKind(UnitKind):
             agent.to_dict(),
         )
         trial.set_user_attr("mlflow_run_id", run_id)
-        par = spec.parallel
-        units = []
-        waves = []
-        for wave in _waves(spec.seed_list, par.seed_waves):
-            waves.append(len(range(0, len(wave), par.seeds_per_task)))
-            units += self._units(trial, run_id, run_params, agent, env, wave)
-        return TrialJob(trial, run_id, units, waves=waves)
+        return trial, run_id, run_params, agent, env
+
+    # ------------------------------------------------------------ programs
+
+    def _next_program(self) -> list[Unit]:
+        """Ask up to ``trials_per_program`` trials (fewer at the end of the study) when
+        there is room for them, and hand out their population units."""
+        par = self.spec.parallel
+        size = par.trials_per_program
+        want = min(size, self.n_trials - self.counted() - len(self.jobs))
+        if self.stopped is not None or want <= 0:
+            return []
+        if len(self.jobs) + want > max(par.trials_in_flight, size):
+            return []
+        if par.device == "cuda" and not self.jobs:
+            check_gpus(1)  # before anything is asked: a GPU-less Ray would wait for ever
+        opened: list[Opened] = []
+        while len(opened) < want:
+            one = self._ask_and_open()
+            if one is None:
+                print(f"study {self.spec.name!r} stops: {self.stopped}", file=sys.stderr)
+                break
+            opened.append(one)
+        if not opened:
+            return []
+        if self.bounds is None:
+            self.bounds = population_bounds(self.spec)
+        tasks = [
+            seed_tasks(
+                self.spec,
+                self.ctx,
+                self.experiment,
+                trial=trial.number,
+                seeds=self.spec.seed_list,
+                agent=agent.to_dict(),
+                env=env.to_dict(),
+                parent_run_id=run_id,
+                run_params=run_params,
+            )
+            for trial, run_id, run_params, agent, env in opened
+        ]
+        numbers = tuple(trial.number for trial, *_ in opened)
+        units: list[Unit] = [
+            DeviceUnit(
+                train_population,
+                (PopulationTask(list(members), self.bounds, par.population_layout, par.device),),
+                numbers,
+                par.threads_per_task,
+                num_gpus=1.0 if par.device == "cuda" else 0.0,
+            )
+            for members in zip(*tasks, strict=True)  # one unit per batch of seeds
+        ]
+        for trial, run_id, *_ in opened:
+            job = TrialJob(trial, run_id, units, waves=[len(units)], launched=len(units))
+            self.jobs[trial.number] = job
+        return units
 
     def _units(
         self,
@@ -321,6 +407,9 @@ class OptunaKind(UnitKind):
     # --------------------------------------------------------------- record
 
     def on_done(self, unit: Unit, outcome: Outcome) -> None:
+        if unit.fn is train_population:
+            self._program_done(unit, outcome)
+            return
         (number,) = unit.trials  # a seed batch is part of one trial
         job = self.jobs[number]
         if outcome.cancelled and job.pruned_at is not None:
@@ -342,6 +431,27 @@ class OptunaKind(UnitKind):
         ):
             self.complete(job)
             del self.jobs[number]
+
+    def _program_done(self, unit: Unit, outcome: Outcome) -> None:
+        """A population unit ended: each member's seeds go to its trial (a unit that
+        failed fails every trial it carries), and a trial whose units are all back is
+        told."""
+        values = outcome.value
+        if outcome.error is None and (values is None or len(values) != len(unit.trials)):
+            got = "nothing" if values is None else f"{len(values)} results"
+            outcome = Outcome(error=RuntimeError(f"{got} for {len(unit.trials)} trials"))
+        for index, number in enumerate(unit.trials):
+            job = self.jobs[number]
+            if outcome.error is not None:
+                job.error = outcome.reason
+                job.results.append(SeedTaskResult())
+            else:
+                result: SeedTaskResult = outcome.value[index]
+                job.results.append(result)
+                self.seeds_done += len(result.seed_losses) + len(result.diverged)
+            if len(job.results) == len(job.units):
+                self.complete(job)
+                del self.jobs[number]
 
     def _report_wave(self, job: TrialJob) -> None:
         """A seed wave ended: report each of its seeds' losses at step = the seed's index

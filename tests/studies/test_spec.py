@@ -179,8 +179,9 @@ def test_the_demos_fingerprint_is_the_file_name_only():
 
 
 def test_fingerprints_of_the_previous_version_are_unchanged():
-    """Stored studies compare fingerprints on resume: every bundled spec and the extra
-    specs of the fixture (made by commit 866fcf4) must give the stored values."""
+    """Stored studies compare fingerprints on resume: every spec the fixture holds (the
+    bundled specs of commit 866fcf4 and its extra specs) must give the stored value.
+    Specs bundled since then have no stored studies of that commit to match."""
     import importlib.util
     import json
     from pathlib import Path
@@ -191,7 +192,8 @@ def test_fingerprints_of_the_previous_version_are_unchanged():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     stored = json.loads((fixture / "fingerprints.json").read_text())
-    assert module.fingerprints() == stored
+    now = module.fingerprints()
+    assert {name: now.get(name) for name in stored} == stored
 
 
 def test_a_whole_layer_list_parameter_is_refused_for_layered_agents():

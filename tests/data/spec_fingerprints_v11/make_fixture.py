@@ -60,7 +60,7 @@ def fingerprints() -> dict[str, Any]:
     out: dict[str, Any] = {}
     for path in sorted(SPECS.glob("*.toml")):
         data = tomllib.loads(path.read_text())
-        if data.get("kind") != "eqlm-grid":
+        if data.get("kind") in ("tpe", "grid"):
             out[path.name] = parse_spec(data, path.name).fingerprint()
     for name, data in EXTRA.items():
         out[name] = parse_spec(data, name).fingerprint()
