@@ -149,6 +149,8 @@ def run(args: argparse.Namespace) -> int:
         tracking, "--tracking-uri" if args.tracking_uri else f"{args.spec}: tracking_uri"
     )
     check_ray_address(args.ray_address)
+    if spec.kind == "pbt":
+        return _run_pbt(args, spec, storage, tracking)
 
     from studies.engine import StudyDriver, SweepInterrupted, SweepOptions
 
@@ -245,6 +247,49 @@ def _run_grid(args: argparse.Namespace, spec: Any) -> int:
     if args.refine is None:
         more = f"lander sweep {args.spec} --refine P,I --extra-seeds N{_root_option(root)}"
         print(f"more seeds:   {more}")
+    return 0
+
+
+def _run_pbt(args: argparse.Namespace, spec: StudySpec, storage: str, tracking: str) -> int:
+    """A population study (``kind = "pbt"``) on the engine, through Ray Tune."""
+    from studies.engine import Engine, SweepInterrupted, SweepOptions
+    from studies.kinds.pbt import PBTKind
+
+    if args.n_trials is not None:
+        raise ValueError(
+            f"--n-trials: not used by a pbt spec ({args.spec}); its size is [pbt] population"
+        )
+    kind = PBTKind(spec)
+    engine = Engine(kind, SweepOptions(None, storage, tracking, args.ray_address, args.root))
+    if kind.nothing_to_run():
+        print(f"population {spec.name!r}: every member is trained; nothing to run")
+        return 0
+    bars = Bars()
+    try:
+        summary = engine.run(bars)
+    except SweepInterrupted as stop:
+        bars.close()
+        print(
+            f"lander {args.command}: interrupted; {stop.interrupted} members unfinished (Tune "
+            "keeps their checkpoints); run the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        bars.close()
+    root, name = args.root, summary.study_name
+    at = _store_option("--tracking-uri", tracking, default_tracking_uri(root), root)
+    failed = f" ({summary.failed} failed)" if summary.failed else ""
+    print(f"\npopulation {name!r}: {summary.finished} of {summary.population} members{failed}")
+    if summary.best_value is not None:
+        print(
+            f"best member {summary.best_member}: loss {summary.best_value:.4f}, ending with "
+            f"{summary.best_params}; lineage: {summary.best_lineage}"
+        )
+    print(f"MLflow store:     {summary.tracking_uri} (experiment {summary.experiment_id})")
+    print(f"Tune experiment:  {summary.tune_path}")
+    print(f"MLflow UI:        lander ui{at}")
+    print(f"HTML report:      lander report --experiment {name}{at} --out {root}/report")
     return 0
 
 

@@ -4,7 +4,8 @@
 resources, one section per kind of result the experiment holds: learning curves, the TPE
 study's parallel coordinates and parameter importances, terminal states with KDE
 marginals, box plots per configuration, an example trajectory, the Pareto front and its
-table, and the test tables, each linked to its MLflow runs.
+table, and the test tables, each linked to its MLflow runs; for a population (PBT) study,
+its members' schedules and lineage (:mod:`dashboards.population`).
 
 It runs data -> figures -> page: :mod:`dashboards.data` reads the stores and shapes the
 frames, :mod:`dashboards.figures` draws them, :mod:`dashboards.page` writes the HTML.
@@ -17,7 +18,9 @@ from pathlib import Path
 from dashboards.data import hacking_line, read_report_data
 from dashboards.figures import PARALLEL_CMAP, parallel_figure, terminal_figure, write_figures
 from dashboards.page import WORKFLOW_QUERY, experiment_url, render_page, run_url
+from dashboards.population import add_sections, population_sections, read_population
 from dashboards.study import load_study, study_storage
+from studies.stores import open_tracking
 
 
 def build_report(
@@ -47,10 +50,14 @@ def build_report(
         StudyError: a store cannot be opened (one line).
     """
     data = read_report_data(experiment, tracking_uri, storage, smooth_episodes)
+    population = read_population(open_tracking(tracking_uri, create=False), data.experiment_id)
     out.mkdir(parents=True, exist_ok=True)
     figures = write_figures(data, out)
+    page = render_page(data, figures, ui_url)
+    if population is not None:  # a PBT study: its members' schedules and lineage
+        page = add_sections(page, population_sections(population, out, data.experiment_id, ui_url))
     index = out / "index.html"
-    index.write_text(render_page(data, figures, ui_url))
+    index.write_text(page)
     return index
 
 

@@ -1,0 +1,181 @@
+"""``lander sweep`` of a population (``kind = "pbt"``): end to end through Ray Tune, with
+the real Ray, Tune and MLflow; the report draws it; a killed driver's population resumes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+from mlflow.tracking import MlflowClient
+
+from lander.vocabulary import EPISODE_RETURN, TAG_PARENT
+from studies.pbt import CLONED_FROM_METRIC, LINEAGE_FILE, SCHEDULE_FILE, SCHEDULE_PREFIX
+from tests.cli.helpers import run_main
+
+LANDER = Path(sys.executable).parent / "lander"
+TINY = """
+name = "{name}"
+kind = "pbt"
+seeds = 2
+episodes = {episodes}
+test_episodes = 1
+loss = "reward"
+
+[agent]
+preset = "untuned"
+overrides = {{ hidden = [8, 8], batch_size = 8, replay_capacity = 500 }}
+
+[env]
+scenario = "nominal"
+overrides = {{ max_steps = 40 }}
+
+[search_space]
+lr = {{ type = "float", low = 1e-4, high = 1e-2, log = true }}
+eps_start = {{ type = "float", low = 0.1, high = 0.9 }}
+
+[pbt]
+population = 2
+interval_episodes = 2
+quantile = 0.5
+
+[bootstrap]
+n_resamples = 200
+"""
+
+
+def _members(root: Path, study: str) -> list:
+    client = MlflowClient(f"sqlite:///{root}/mlflow.db")
+    experiment = client.get_experiment_by_name(study)
+    assert experiment is not None
+    runs = client.search_runs([experiment.experiment_id], "tags.`lander.kind` = 'trial'")
+    return sorted(runs, key=lambda r: int(r.data.tags["lander.trial"]))
+
+
+def _artifact(client: MlflowClient, run_id: str, name: str) -> list:
+    with tempfile.TemporaryDirectory() as tmp:
+        return json.loads(Path(client.download_artifacts(run_id, name, tmp)).read_text())
+
+
+def _returns(client: MlflowClient, parent: str, experiment_id: str) -> dict[int, list[float]]:
+    seeds = client.search_runs([experiment_id], f"tags.`{TAG_PARENT}` = '{parent}'")
+    out = {}
+    for run in seeds:
+        history = client.get_metric_history(run.info.run_id, EPISODE_RETURN)
+        out[int(run.data.tags["lander.seed"])] = [
+            m.value for m in sorted(history, key=lambda m: m.step)
+        ]
+    return out
+
+
+def test_a_population_runs_from_lander_sweep_exploits_and_is_reported(tmp_path, capsys, local_ray):
+    spec = tmp_path / "pbt-e2e.toml"
+    spec.write_text(TINY.format(name="pbt-e2e", episodes=6))
+    root = tmp_path / "runs"
+    outcome = run_main(["sweep", str(spec), "--root", str(root)], capsys)
+    assert outcome.code == 0, outcome.err
+    assert "population 'pbt-e2e': 2 of 2 members" in outcome.out
+    assert "population:" in outcome.err  # our progress bar; Tune's own output is off
+    assert "Trial status" not in outcome.err and "Trial name" not in outcome.err
+    assert (root / "tune" / "pbt-e2e" / "tuner.pkl").is_file()  # Tune's storage in our root
+
+    client = MlflowClient(f"sqlite:///{root}/mlflow.db")
+    members = _members(root, "pbt-e2e")
+    assert [r.info.status for r in members] == ["FINISHED", "FINISHED"]
+    eid = members[0].info.experiment_id
+    # every clone is recorded as it happened, and in the lineage of the weights it made
+    made = {
+        int(r.data.tags["lander.trial"]): client.get_metric_history(
+            r.info.run_id, CLONED_FROM_METRIC
+        )
+        for r in members
+    }
+    assert sum(len(h) for h in made.values()) >= 1, "no member exploited another"
+    lineages = {
+        int(r.data.tags["lander.trial"]): _artifact(client, r.info.run_id, LINEAGE_FILE)
+        for r in members
+    }
+    schedules = {
+        int(r.data.tags["lander.trial"]): _artifact(client, r.info.run_id, SCHEDULE_FILE)
+        for r in members
+    }
+    returns = {
+        int(r.data.tags["lander.trial"]): _returns(client, r.info.run_id, eid) for r in members
+    }
+    cloned = [m for m, lineage in lineages.items() if lineage]
+    assert cloned
+    for m in cloned:
+        first = lineages[m][0]
+        donor, at = first["donor"], first["at_episodes"]
+        # the checkpoint moved: the clone's weights trained with the donor's stretch first,
+        # and its seeds' curves up to the clone are the donor's own
+        assert schedules[m][0]["member"] == donor
+        assert schedules[m][-1]["member"] == m and schedules[m][-1]["from_episodes"] >= at
+        for seed, curve in returns[m].items():
+            assert curve[:at] == returns[donor][seed][:at]
+            assert len(curve) == 6
+    assert returns[0] != returns[1]  # the clone explored on its own after the clone
+    for r in members:  # the schedule as metric histories too
+        assert client.get_metric_history(r.info.run_id, f"{SCHEDULE_PREFIX}lr")
+        assert len(client.search_runs([eid], f"tags.`{TAG_PARENT}` = '{r.info.run_id}'")) == 2
+
+    report = run_main(
+        ["report", "--experiment", "pbt-e2e", "--root", str(root), "--out", str(tmp_path / "rep")],
+        capsys,
+    )
+    assert report.code == 0, report.err
+    page = (tmp_path / "rep" / "index.html").read_text()
+    for anchor in ("pbt_schedules", "pbt_lineage", "pbt_members"):
+        assert f'<section id="{anchor}">' in page
+        assert anchor == "pbt_members" or (tmp_path / "rep" / f"{anchor}.png").stat().st_size > 0
+
+    again = run_main(["sweep", str(spec), "--root", str(root)], capsys)
+    assert again.code == 0 and "every member is trained; nothing to run" in again.out
+
+
+@pytest.mark.slow
+def test_a_killed_population_driver_resumes_with_tuner_restore(tmp_path):
+    spec = tmp_path / "pbt-kill.toml"
+    spec.write_text(TINY.format(name="pbt-kill", episodes=8))
+    root = tmp_path / "runs"
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local Ray
+    command = [str(LANDER), "sweep", str(spec), "--root", str(root)]
+    proc = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
+    tune = root / "tune" / "pbt-kill"
+    try:
+        deadline = time.time() + 600
+        while time.time() < deadline and proc.poll() is None:
+            if len(list(tune.glob("train_member_*/checkpoint_*"))) >= 2:
+                break
+            time.sleep(0.5)
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        trials = sorted(p.name for p in tune.glob("train_member_*"))
+        proc.send_signal(signal.SIGKILL)  # the driver only: no clean-up of its own
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert [r.info.status for r in _members(root, "pbt-kill")] == ["RUNNING", "RUNNING"]
+    again = subprocess.run(command, capture_output=True, text=True, env=env, timeout=900)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "population 'pbt-kill': 2 of 2 members" in again.stdout
+    # Tune restored the same trials (no new population), and every member trained to the end
+    assert sorted(p.name for p in tune.glob("train_member_*")) == trials
+    client = MlflowClient(f"sqlite:///{root}/mlflow.db")
+    members = [
+        r for r in _members(root, "pbt-kill") if r.data.tags.get("lander.interrupted") != "true"
+    ]
+    assert [r.info.status for r in members] == ["FINISHED", "FINISHED"]
+    for r in members:
+        for curve in _returns(client, r.info.run_id, r.info.experiment_id).values():
+            assert len(curve) == 8
