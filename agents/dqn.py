@@ -11,6 +11,13 @@ until every seed has finished its episodes. Seeds never share anything that affe
 numbers: the loss is the sum over seeds of each seed's mean squared TD error, so a seed's
 gradient is that of its own loss, and on CPU a seed trains bit for bit the same whether
 alone (K = 1) or in a batch (tested).
+
+The update is written out by hand (issue 17): the gradients are autograd's own formulas
+(:func:`agents.qnet.backward`) and the RMSprop step torch's own, applied to all weights at
+once (:class:`agents.qnet.FlatRMSprop`), so on CPU the numbers are bit for bit those of
+``loss.backward(); optimizer.step()`` (tested against runs of the code before) in less
+time. The networks, their optimiser and the replay memories live on ``device``; the
+environments stay batched numpy on the host.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ import pandas as pd
 import torch
 
 from agents.config import AgentConfigError, DQNConfig
-from agents.qnet import Params, forward, init_params
+from agents.qnet import FlatRMSprop, Params, backward, forward, forward_train, init_params
 from agents.replay import Batch, DemoMemory, ReplayMemory
 from lander.config import EnvConfig
 from lander.core import TERMINAL_KEYS
@@ -89,6 +96,9 @@ class DQNTrainer:
         seeds: one integer per seed; seed s always produces the same run.
         n_episodes: training episodes per seed.
         demos: demonstration transitions (required when ``config.k_demo > 0``).
+        device: where the networks, optimiser and replay memories live (``"cpu"``,
+            ``"cuda"``, ``"mps"``); only CPU promises numbers bit for bit the same as
+            before and across machines of one CPU type.
     """
 
     def __init__(
@@ -98,6 +108,7 @@ class DQNTrainer:
         seeds: Sequence[int],
         n_episodes: int,
         demos: Demonstrations | None = None,
+        device: torch.device | str = "cpu",
     ) -> None:
         if not seeds or len(set(seeds)) != len(seeds):
             raise AgentConfigError(f"seeds = {list(seeds)!r}; allowed: distinct integers")
@@ -113,6 +124,7 @@ class DQNTrainer:
         self.env_config = env_config
         self.seeds = [int(s) for s in seeds]
         self.n_episodes = n_episodes
+        self.device = torch.device(device)
         k = len(self.seeds)
         streams = [seed_streams(s) for s in self.seeds]
         self.explore_rngs = [s.explore for s in streams]
@@ -121,16 +133,23 @@ class DQNTrainer:
         self.obs, _ = self.env.reset(seed=[s.env_seed for s in streams])
         self.n_actions = self.env.actions.n
         sizes = [env_config.obs_dim, *config.hidden, self.n_actions]
-        self.params = [p.requires_grad_() for p in init_params(sizes, [s.init for s in streams])]
+        initial = [p.to(self.device) for p in init_params(sizes, [s.init for s in streams])]
+        self._rmsprop = FlatRMSprop(initial, config.lr, config.rms_alpha, config.rms_eps)
+        self.params = self._rmsprop.params  # views of one buffer
+        self.optimizer = self._rmsprop.optimizer  # its state_dict is the checkpoint's
         self.target = [p.detach().clone() for p in self.params]
-        self.optimizer = torch.optim.RMSprop(
-            self.params, lr=config.lr, alpha=config.rms_alpha, eps=config.rms_eps
-        )
-        self.memory = ReplayMemory(k, config.replay_capacity, env_config.obs_dim)
+        self.memory = ReplayMemory(k, config.replay_capacity, env_config.obs_dim, self.device)
         self.demos = (
             None
             if demos is None
-            else DemoMemory(demos.obs, demos.action, demos.reward, demos.next_obs, demos.terminated)
+            else DemoMemory(
+                demos.obs,
+                demos.action,
+                demos.reward,
+                demos.next_obs,
+                demos.terminated,
+                device=self.device,
+            )
         )
         self.global_step = 0
         self.episode_count = [0] * k
@@ -139,21 +158,27 @@ class DQNTrainer:
         self._loss_sum = [0.0] * k
         self._updates = [0] * k
         self.rows: list[dict[str, Any]] = []
+        self._mask_key: tuple[bool, ...] = ()
+        self._mask = torch.ones(k, dtype=torch.bool)
 
     # ---------------------------------------------------------------- acting
 
     def epsilons(self) -> list[float]:
         return [self.config.epsilon(ep) for ep in self.episode_count]
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """Epsilon-greedy actions, one per seed; every seed draws u and a random action."""
+    def act(self, obs: np.ndarray, epsilons: Sequence[float] | None = None) -> np.ndarray:
+        """Epsilon-greedy actions, one per seed; every seed draws u and a random action.
+
+        ``epsilons`` are :meth:`epsilons` (computed here when not given).
+        """
         with torch.no_grad():
-            q = forward(self.params, torch.from_numpy(obs)[:, None, :])
-        greedy = q[:, 0].argmax(dim=1).numpy()
+            q = forward(self.params, torch.from_numpy(obs).to(self.device)[:, None, :])
+        greedy = q[:, 0].argmax(dim=1).tolist()
+        eps = self.epsilons() if epsilons is None else epsilons
         actions = np.empty(len(self.seeds), dtype=np.int64)
-        for i, (rng, eps) in enumerate(zip(self.explore_rngs, self.epsilons(), strict=True)):
+        for i, rng in enumerate(self.explore_rngs):
             u, random_action = rng.random(), rng.integers(self.n_actions)
-            actions[i] = random_action if u < eps else greedy[i]
+            actions[i] = random_action if u < eps[i] else greedy[i]
         return actions
 
     # --------------------------------------------------------------- learning
@@ -173,45 +198,70 @@ class DQNTrainer:
 
     def td_loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-seed mean squared TD error (Eq. 2.10) and per-seed finiteness of Q."""
-        q = forward(self.params, batch.obs)
-        q_sa = q.gather(2, batch.action[:, :, None])[:, :, 0]
         with torch.no_grad():
-            q_next = forward(self.target, batch.next_obs).amax(dim=2)
-            y = batch.reward + self.config.gamma * (1.0 - batch.done) * q_next
-        td = y - q_sa
-        per_seed = (td * td).mean(dim=1)
-        finite = torch.isfinite(per_seed) & torch.isfinite(q.detach()).all(dim=2).all(dim=1)
+            per_seed, finite, _ = self._td_error(forward(self.params, batch.obs), batch)
         return per_seed, finite
 
+    def _td_error(
+        self, q: torch.Tensor, batch: Batch
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Per-seed loss, per-seed finiteness of the Q-values ``q`` and the TD errors."""
+        q_sa = q.gather(2, batch.action[:, :, None])[:, :, 0]
+        q_next = forward(self.target, batch.next_obs).amax(dim=2)
+        y = batch.reward + self.config.gamma * (1.0 - batch.done) * q_next
+        td = y - q_sa
+        per_seed = (td * td).mean(dim=1)
+        # max |Q| is finite exactly when every Q is (amax propagates NaN), in one reduction.
+        finite = torch.isfinite(per_seed) & torch.isfinite(q.abs().flatten(1).amax(dim=1))
+        return per_seed, finite, td
+
     def update(self) -> None:
-        per_seed, finite = self.td_loss(self.sample_batch())
-        finite_list = finite.tolist()
-        for i, ok in enumerate(finite_list):
-            if self.active[i] and not ok:
-                self.active[i] = False
-                self.diverged[self.seeds[i]] = self.episode_count[i] + 1
-        active = torch.tensor(self.active)
-        loss = torch.where(active, per_seed, torch.zeros_like(per_seed)).sum()
-        self.optimizer.zero_grad(set_to_none=False)
-        loss.backward()
-        if not all(self.active):
-            for p in self.params:
-                assert p.grad is not None
-                p.grad[~active] = 0.0  # finished or diverged seeds stay exactly as they are
-        self.optimizer.step()
-        values = per_seed.detach().tolist()
+        """One RMSprop step on the loss sum over active seeds of each seed's TD loss.
+
+        Written out (see the module docstring): the gradient of that loss with respect to
+        the Q-values, step by step as autograd takes it (sum, where, mean, square,
+        subtraction, gather), then :func:`agents.qnet.backward` and RMSprop's step.
+        """
+        batch = self.sample_batch()
+        with torch.no_grad():
+            q, inputs = forward_train(self.params, batch.obs)
+            per_seed, finite, td = self._td_error(q, batch)
+            for i, ok in enumerate(finite.tolist()):
+                if self.active[i] and not ok:
+                    self.active[i] = False
+                    self.diverged[self.seeds[i]] = self.episode_count[i] + 1
+            active = self._active_mask()
+            grad_seed = torch.where(active, torch.ones_like(per_seed), 0.0)
+            grad_sq = grad_seed.unsqueeze(1).expand(td.shape) / td.shape[1]
+            grad_td = grad_sq * td
+            grad_td = grad_td + grad_td  # both factors of td * td
+            index = batch.action[:, :, None]
+            grad_q = torch.zeros_like(q).scatter_add_(2, index, (-grad_td)[:, :, None])
+            grads = self._rmsprop.grads
+            backward(self.params, inputs, grad_q, grads)
+            if not all(self.active):
+                for g in grads:
+                    g[~active] = 0.0  # finished or diverged seeds stay exactly as they are
+            self._rmsprop.step()
+        values = per_seed.tolist()
         for i in range(len(self.seeds)):
             if self.active[i]:
                 self._loss_sum[i] += values[i]
                 self._updates[i] += 1
+
+    def _active_mask(self) -> torch.Tensor:
+        key = tuple(self.active)
+        if key != self._mask_key:
+            self._mask_key, self._mask = key, torch.tensor(key, device=self.device)
+        return self._mask
 
     # ------------------------------------------------------------------- loop
 
     def step(self) -> None:
         """One environment step for every seed, with its update and target sync."""
         c = self.config
-        actions = self.act(self.obs)
         epsilons = self.epsilons()
+        actions = self.act(self.obs, epsilons)
         next_obs, reward, terminated, truncated, info = self.env.step(actions)
         done = terminated | (truncated & (not c.bootstrap_truncation))
         self.memory.add(self.obs, actions, reward, info["final_obs"], done)
@@ -279,7 +329,7 @@ class DQNTrainer:
     def result(self) -> TrainResult:
         return TrainResult(
             episodes=curve_frame(self.rows),
-            params=[p.detach().clone() for p in self.params],
+            params=[p.detach().to("cpu", copy=True) for p in self.params],
             seeds=list(self.seeds),
             config=self.config,
             env_config=self.env_config,
@@ -328,12 +378,14 @@ class DQNTrainer:
         directory: str | Path,
         demos: Demonstrations | None = None,
         report: Callable[[str], None] | None = None,
+        device: torch.device | str = "cpu",
     ) -> DQNTrainer:
         """Rebuild a trainer from ``directory/checkpoint.pt``; it continues bit for bit.
 
         A missing or damaged ``checkpoint.pt`` falls back to ``checkpoint.prev.pt``, saying
         so through ``report`` (default: a line on stderr); :class:`CheckpointError` when
-        neither can be read.
+        neither can be read. The checkpoint is read onto the host whatever device wrote
+        it, and the trainer continues on ``device``.
         """
         directory = Path(directory)
         latest, previous = directory / CHECKPOINT_FILE, directory / PREVIOUS_CHECKPOINT_FILE
@@ -352,13 +404,15 @@ class DQNTrainer:
             if path == previous:
                 say = report or (lambda text: print(text, file=sys.stderr))
                 say(f"{problems[0]}; resuming from the previous checkpoint {path}")
-            return cls._from_state(state, demos)
+            return cls._from_state(state, demos, device)
         raise CheckpointError(f"no readable checkpoint in {directory}: " + "; ".join(problems))
 
     @classmethod
-    def _from_state(cls, state: dict[str, Any], demos: Demonstrations | None) -> DQNTrainer:
+    def _from_state(
+        cls, state: dict[str, Any], demos: Demonstrations | None, device: torch.device | str
+    ) -> DQNTrainer:
         args = {key: codec.load(None, state[key]) for key, codec in _INIT_FIELDS.items()}
-        trainer = cls(**args, demos=demos)
+        trainer = cls(**args, demos=demos, device=device)
         for key, (attribute, codec) in CHECKPOINT_FIELDS.items():
             setattr(trainer, attribute, codec.load(getattr(trainer, attribute), state[key]))
         return trainer
@@ -423,7 +477,13 @@ _INIT_FIELDS: dict[str, _Codec] = {
 #: codec). The keys are those of format 1; a new key needs a new CHECKPOINT_FORMAT.
 CHECKPOINT_FIELDS: dict[str, tuple[str, _Codec]] = {
     "params": ("params", _Codec(lambda ps: [p.detach().clone() for p in ps], _load_tensors_into)),
-    "target": ("target", _Codec(lambda ts: ts, lambda _, s: [t.clone() for t in s])),
+    "target": (
+        "target",
+        _Codec(
+            lambda ts: ts,
+            lambda old, s: [t.to(o.device, copy=True) for o, t in zip(old, s, strict=True)],
+        ),
+    ),
     "optimizer": ("optimizer", _STATE_DICT),
     "memory": ("memory", _STATE_DICT),
     "global_step": ("global_step", _VALUE),
@@ -450,7 +510,8 @@ _STATE_KEYS = frozenset({"format", *_INIT_FIELDS, *CHECKPOINT_FIELDS})
 def _read_checkpoint(path: Path) -> dict[str, Any]:
     """A checkpoint's state, or :class:`CheckpointError` naming the file."""
     try:
-        state = torch.load(path, weights_only=True)
+        # Onto the host: a checkpoint written on a GPU reads on a machine without one.
+        state = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as exc:  # a damaged file fails in zip, pickle or tensor reading
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(f"{path} is damaged ({first})") from None

@@ -43,10 +43,128 @@ def forward(params: Params, x: torch.Tensor) -> torch.Tensor:
     return h
 
 
+def forward_train(params: Params, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """:func:`forward`'s Q-values, and every layer's input ``[x, h1, ...]`` for :func:`backward`.
+
+    The same operations as :func:`forward` (``tanh_`` runs tanh's kernel in place), so the
+    Q-values are bit for bit those of :func:`forward`.
+    """
+    inputs = [x]
+    h = x
+    last = len(params) // 2 - 1
+    for layer in range(last + 1):
+        h = torch.baddbmm(params[2 * layer + 1], h, params[2 * layer])
+        if layer < last:
+            h = h.tanh_()
+            inputs.append(h)
+    return h, inputs
+
+
+def backward(
+    params: Params, inputs: Sequence[torch.Tensor], grad_q: torch.Tensor, grads: Params
+) -> None:
+    """Write d loss / d params into ``grads`` (tensors shaped like ``params``), given
+    d loss / d Q-values ``grad_q`` and :func:`forward_train`'s ``inputs``.
+
+    These are autograd's own formulas for ``baddbmm`` and ``tanh`` (torch's
+    derivatives.yaml: the bias gradient summed over the broadcast rows, the weight gradient
+    ``h^T g``, the input gradient ``g W^T``, then ``tanh_backward``), called in the same
+    form, so on CPU the gradients are bit for bit those of ``loss.backward()`` (tested),
+    without building a graph.
+    """
+    g = grad_q
+    for layer in range(len(params) // 2 - 1, -1, -1):
+        torch.sum(g, dim=[1], keepdim=True, out=grads[2 * layer + 1])
+        torch.bmm(inputs[layer].transpose(1, 2), g, out=grads[2 * layer])
+        if layer > 0:
+            g_h = g.bmm(params[2 * layer].transpose(1, 2))
+            g = torch.ops.aten.tanh_backward(g_h, inputs[layer])
+
+
+def flatten(params: Params) -> tuple[torch.Tensor, Params]:
+    """One buffer holding ``params`` back to back, and views of it shaped like them.
+
+    An element-wise update of the buffer (RMSprop) is one call instead of one per tensor,
+    and computes each element exactly as the per-tensor calls would.
+    """
+    flat = torch.cat([p.detach().reshape(-1) for p in params])
+    views, offset = [], 0
+    for p in params:
+        views.append(flat[offset : offset + p.numel()].view(p.shape))
+        offset += p.numel()
+    return flat, views
+
+
+class FlatRMSprop:
+    """torch's RMSprop (no momentum, not centred, no weight decay) on weights held in one
+    flat buffer: each operation of its step is one call on every weight at once.
+
+    :attr:`optimizer` is a real ``torch.optim.RMSprop`` over :attr:`params` (views of the
+    buffer): its ``param_groups`` give the step its hyperparameters (so they can change
+    in flight) and its ``state_dict`` is torch's, so checkpoints keep their layout. Its
+    state (steps, square averages) is held in flat buffers from the first step on; a
+    loaded state is adopted at the next step. The step is ``_single_tensor_rmsprop``'s:
+    ``square_avg.mul_(alpha).addcmul_(g, g, value=1 - alpha)``,
+    ``avg = square_avg.sqrt().add_(eps)``, ``param.addcdiv_(g, avg, value=-lr)``, the
+    same operations on the same elements, so the same numbers.
+    """
+
+    def __init__(self, params: Params, lr: float, alpha: float, eps: float) -> None:
+        self.flat, self.params = flatten(params)
+        # The caller writes the gradients into these before each step.
+        self.flat_grads, self.grads = flatten([torch.zeros_like(p) for p in params])
+        self.optimizer = torch.optim.RMSprop(self.params, lr=lr, alpha=alpha, eps=eps)
+        self.optimizer.register_load_state_dict_post_hook(self._forget)
+        self._square_avg: torch.Tensor | None = None  # flat; None until the first step
+        self._steps: torch.Tensor | None = None
+
+    def step(self) -> None:
+        group = self.optimizer.param_groups[0]
+        lr, alpha, eps = group["lr"], group["alpha"], group["eps"]
+        if self._square_avg is None or self._steps is None:
+            self._square_avg, self._steps = self._adopt_state()
+        g = self.flat_grads
+        self._steps += 1
+        self._square_avg.mul_(alpha).addcmul_(g, g, value=1 - alpha)
+        avg = self._square_avg.sqrt().add_(eps)
+        self.flat.addcdiv_(g, avg, value=-lr)
+
+    def _adopt_state(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The optimiser's state in flat buffers: a copy of what it holds (after a load),
+        or zeros, as torch's first step creates them; the optimiser then holds views."""
+        group = self.optimizer.param_groups[0]
+        if group["momentum"] or group["centered"] or group["weight_decay"] or group["maximize"]:
+            raise ValueError("FlatRMSprop has no momentum, centring or weight decay")
+        steps = torch.zeros(len(self.params))  # on the host, as torch keeps them
+        squares = [torch.zeros_like(p) for p in self.params]
+        for i, p in enumerate(self.params):
+            state = self.optimizer.state[p]
+            if state:
+                steps[i] = state["step"]
+                squares[i].copy_(state["square_avg"])
+        square_avg, views = flatten(squares)
+        for i, p in enumerate(self.params):
+            self.optimizer.state[p] = {"step": steps[i], "square_avg": views[i]}
+        return square_avg, steps
+
+    def _forget(self, optimizer: torch.optim.Optimizer) -> None:
+        # A loaded state replaced the optimiser's tensors: adopt them at the next step.
+        self._square_avg = self._steps = None
+
+
 def select(params: Params, seeds: Sequence[int]) -> Params:
     """The networks of some seeds, as a smaller batch (copies)."""
     index = torch.as_tensor(list(seeds), dtype=torch.long)
     return [p.detach()[index].clone() for p in params]
 
 
-__all__ = ["Params", "forward", "init_params", "select"]
+__all__ = [
+    "FlatRMSprop",
+    "Params",
+    "backward",
+    "flatten",
+    "forward",
+    "forward_train",
+    "init_params",
+    "select",
+]

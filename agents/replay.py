@@ -35,16 +35,20 @@ class Batch:
 class ReplayMemory:
     """K FIFO memories of ``capacity`` transitions each, in one tensor per field."""
 
-    def __init__(self, n_seeds: int, capacity: int, obs_dim: int) -> None:
+    def __init__(
+        self, n_seeds: int, capacity: int, obs_dim: int, device: torch.device | str = "cpu"
+    ) -> None:
         self.capacity = capacity
-        self.obs = torch.zeros((n_seeds, capacity, obs_dim))
-        self.action = torch.zeros((n_seeds, capacity), dtype=torch.long)
-        self.reward = torch.zeros((n_seeds, capacity))
-        self.next_obs = torch.zeros((n_seeds, capacity, obs_dim))
-        self.done = torch.zeros((n_seeds, capacity))
+        self.device = torch.device(device)
+        self.obs = torch.zeros((n_seeds, capacity, obs_dim), device=device)
+        self.action = torch.zeros((n_seeds, capacity), dtype=torch.long, device=device)
+        self.reward = torch.zeros((n_seeds, capacity), device=device)
+        self.next_obs = torch.zeros((n_seeds, capacity, obs_dim), device=device)
+        self.done = torch.zeros((n_seeds, capacity), device=device)
         self.position = 0  # next slot to write
         self.size = 0
-        self._rows = torch.arange(n_seeds)[:, None]
+        # Row k's slot j is element k * capacity + j of a field seen as one long row.
+        self._row_start = (torch.arange(n_seeds) * capacity)[:, None].to(device)
 
     def add(
         self,
@@ -55,24 +59,35 @@ class ReplayMemory:
         done: np.ndarray,
     ) -> None:
         """Store one transition per seed, overwriting the oldest when full."""
-        p = self.position
-        self.obs[:, p] = torch.from_numpy(obs)
-        self.action[:, p] = torch.from_numpy(action)
-        self.reward[:, p] = torch.from_numpy(reward.astype(np.float32))
-        self.next_obs[:, p] = torch.from_numpy(next_obs)
-        self.done[:, p] = torch.from_numpy(done.astype(np.float32))
+        p, device = self.position, self.device
+        self.obs[:, p] = torch.from_numpy(obs).to(device)
+        self.action[:, p] = torch.from_numpy(action).to(device)
+        self.reward[:, p] = torch.from_numpy(reward.astype(np.float32)).to(device)
+        self.next_obs[:, p] = torch.from_numpy(next_obs).to(device)
+        self.done[:, p] = torch.from_numpy(done.astype(np.float32)).to(device)
         self.position = (p + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
     def gather(self, index: torch.Tensor) -> Batch:
-        """Transitions at ``index`` (K, n): row k's indices into seed k's memory."""
-        r = self._rows
+        """Transitions at ``index`` (K, n): row k's indices into seed k's memory.
+
+        One ``index_select`` per field on the memory seen as one long row (a copy, so the
+        same values as ``field[rows, index]``, in less time).
+        """
+        k, n = index.shape
+        flat = (index.to(self.device) + self._row_start).view(-1)
+        obs_dim = self.obs.shape[2]
+
+        def take(field: torch.Tensor) -> torch.Tensor:
+            rows = field.view(k * self.capacity, -1).index_select(0, flat)
+            return rows.view(k, n, obs_dim) if field.dim() == 3 else rows.view(k, n)
+
         return Batch(
-            self.obs[r, index],
-            self.action[r, index],
-            self.reward[r, index],
-            self.next_obs[r, index],
-            self.done[r, index],
+            take(self.obs),
+            take(self.action),
+            take(self.reward),
+            take(self.next_obs),
+            take(self.done),
         )
 
     def state_dict(self) -> dict[str, Any]:
@@ -103,15 +118,20 @@ class DemoMemory:
         reward: np.ndarray,
         next_obs: np.ndarray,
         terminated: np.ndarray,
+        device: torch.device | str = "cpu",
     ) -> None:
-        self.obs = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        self.action = torch.as_tensor(np.asarray(action, dtype=np.int64))
-        self.reward = torch.as_tensor(np.asarray(reward, dtype=np.float32))
-        self.next_obs = torch.as_tensor(np.asarray(next_obs, dtype=np.float32))
-        self.done = torch.as_tensor(np.asarray(terminated, dtype=np.float32))
+        def put(values: np.ndarray, dtype: Any) -> torch.Tensor:
+            return torch.as_tensor(np.asarray(values, dtype=dtype), device=device)
+
+        self.obs = put(obs, np.float32)
+        self.action = put(action, np.int64)
+        self.reward = put(reward, np.float32)
+        self.next_obs = put(next_obs, np.float32)
+        self.done = put(terminated, np.float32)
         self.size = int(self.obs.shape[0])
 
     def gather(self, index: torch.Tensor) -> Batch:
+        index = index.to(self.obs.device)
         return Batch(
             self.obs[index],
             self.action[index],

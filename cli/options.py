@@ -1,7 +1,7 @@
 """The options several commands share, each defined once as an argparse parent parser.
 
-``--root``, ``--storage``, ``--tracking-uri``, ``--ray-address`` and ``--threads`` have
-one name, type and default each, here. A command lists the ones it takes in
+``--root``, ``--storage``, ``--tracking-uri``, ``--ray-address``, ``--threads`` and
+``--device`` have one name, type and default each, here. A command lists the ones it takes in
 ``sub.add_parser(..., parents=[...])``, so a command can only read a shared option it
 defines. The help text may say what the default means for that command.
 """
@@ -74,6 +74,48 @@ def threads() -> argparse.ArgumentParser:
     return p
 
 
+DEVICES = ("cpu", "cuda", "mps")
+"""The values of ``--device``."""
+
+
+def available_devices() -> list[str]:
+    """The devices of :data:`DEVICES` this machine can train on."""
+    import torch  # only when --device is parsed
+
+    found = ["cpu"]
+    if torch.cuda.is_available():
+        found.append("cuda")
+    if torch.backends.mps.is_available():
+        found.append("mps")
+    return found
+
+
+def _device(text: str) -> str:
+    if text not in DEVICES:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a device; allowed: {', '.join(DEVICES)}")
+    here = available_devices()
+    if text not in here:
+        raise argparse.ArgumentTypeError(
+            f"{text} is not available on this machine (it has: {', '.join(here)})"
+        )
+    return text
+
+
+def device() -> argparse.ArgumentParser:
+    """``--device cpu|cuda|mps``: where the networks train (default cpu)."""
+    p = _parent()
+    p.add_argument(
+        "--device",
+        type=_device,
+        default="cpu",
+        metavar="{" + ",".join(DEVICES) + "}",
+        help="where the DQN networks, optimiser and replay memory live; the environments "
+        "run on the CPU (default: cpu, the only device whose numbers are reproducible "
+        "bit for bit)",
+    )
+    return p
+
+
 def open_existing_tracking(uri: str, option: str) -> Any:
     """The MLflow client of an existing store; errors name ``option``, which gave ``uri``."""
     try:
@@ -84,6 +126,9 @@ def open_existing_tracking(uri: str, option: str) -> Any:
 
 __all__ = [
     "DEFAULT_ROOT",
+    "DEVICES",
+    "available_devices",
+    "device",
     "open_existing_tracking",
     "ray_address",
     "root",

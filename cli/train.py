@@ -3,7 +3,11 @@
 Outputs in ``--out DIR``: ``episodes.parquet`` (one row per seed and episode),
 ``checkpoint.pt`` and the one before it, ``checkpoint.prev.pt`` (DQN; resumable with
 ``--resume``), ``test_table.md`` and ``test_episodes.parquet`` (greedy test episodes per
-seed), ``run.json`` (configuration, seeds), ``summary.json`` (diverged seeds).
+seed), ``run.json`` (configuration, seeds, device), ``summary.json`` (diverged seeds).
+
+``--device cuda`` (or ``mps``) trains the DQN networks there; the environments stay on the
+CPU. Only ``cpu`` promises numbers bit for bit the same as other CPU runs; a checkpoint
+written on one device resumes on any other.
 
 Every option is checked before any work starts or anything is written. While a run
 writes into ``DIR`` it holds an exclusive lock on ``DIR/.lock``: a second ``lander train``
@@ -83,7 +87,7 @@ def parse_assignments(items: list[str], option: str) -> dict[str, Any]:
 def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "train",
-        parents=[options.threads()],
+        parents=[options.threads(), options.device()],
         help="train seeds of an agent preset (DQN, PPO, SB3 DQN)",
     )
     p.add_argument("--preset", choices=all_presets(), default="reward-optimised")
@@ -191,6 +195,8 @@ def run(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds)
     if args.demos is not None and not kind.accepts_demos:
         raise ValueError(f"--demos: the {kind.name} agent does not use demonstrations")
+    if args.device != "cpu" and kind.checkpoints is None:
+        raise ValueError(f"--device {args.device}: the {kind.name} agent trains on cpu only")
     demos = load_demonstrations(args.demos) if args.demos is not None else None
     if demos is not None:
         demos.check_compatible(env_config)
@@ -274,6 +280,7 @@ def _write_run_json(
         "seeds": seeds,
         "episodes": args.episodes,
         "demos": None if args.demos is None else str(args.demos),
+        "device": args.device,
     }
     (out / "run.json").write_text(json.dumps(data, indent=2))
 
@@ -289,10 +296,12 @@ def _train_resumable(
     """Train with checkpoints in --out (resuming the one there with --resume)."""
     out: Path = args.out
     if args.resume:
-        trainer = checkpoints.resume(out, demos, _say)
+        trainer = checkpoints.resume(out, demos, _say, device=args.device)
         _check_same_run(trainer, agent, env_config, seeds, args.episodes)
     else:
-        trainer = checkpoints.start(agent, env_config, seeds, args.episodes, demos)
+        trainer = checkpoints.start(
+            agent, env_config, seeds, args.episodes, demos, device=args.device
+        )
     total = args.episodes * len(seeds)
     bar = tqdm(
         total=total, initial=len(trainer.rows), unit="ep", desc="training", dynamic_ncols=True

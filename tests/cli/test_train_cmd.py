@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from cli.options import DEVICES, available_devices
 from tests.cli.helpers import run_main
 
 ARGS = [
@@ -103,3 +105,40 @@ def test_checkpoints_are_written_whole_and_keep_the_previous(tmp_path, capsys):
     latest = torch.load(out / "checkpoint.pt", weights_only=True)
     previous = torch.load(out / "checkpoint.prev.pt", weights_only=True)
     assert previous["global_step"] < latest["global_step"]
+
+
+def test_a_device_this_machine_lacks_is_one_line_naming_what_it_has(tmp_path, capsys):
+    missing = next(d for d in DEVICES if d not in available_devices())
+    out = tmp_path / "run"
+    outcome = run_main([*_train(out, 1), "--device", missing], capsys)
+    assert outcome.code == 2 and len(outcome.error_lines) == 1, outcome.err
+    line = outcome.error_lines[0]
+    assert "--device" in line and f"{missing} is not available on this machine" in line
+    assert "it has: cpu" in line
+    assert "Traceback" not in outcome.err and not out.exists()
+
+
+def test_a_device_that_is_none_is_one_line_naming_the_allowed_ones(tmp_path, capsys):
+    out = tmp_path / "run"
+    outcome = run_main([*_train(out, 1), "--device", "tpu"], capsys)
+    assert outcome.code == 2 and len(outcome.error_lines) == 1, outcome.err
+    assert "--device" in outcome.error_lines[0] and "'tpu'" in outcome.error_lines[0]
+    assert "allowed: cpu, cuda, mps" in outcome.error_lines[0]
+    assert not out.exists()
+
+
+def test_device_cpu_trains_resumes_and_is_recorded(tmp_path, capsys):
+    short = ["--env", "max_steps=120"]
+    whole = tmp_path / "whole"
+    assert run_main(_train(whole, 2, *short), capsys).code == 0
+    out = tmp_path / "run"
+    first = run_main(_train(out, 2, *short, "--device", "cpu", "--checkpoint-every", "40"), capsys)
+    assert first.code == 0, first.err
+    assert json.loads((out / "run.json").read_text())["device"] == "cpu"
+    (out / "episodes.parquet").unlink()
+    (out / "checkpoint.pt").unlink()  # resume from the one before, 40 steps back
+    outcome = run_main([*_train(out, 2, *short), "--device", "cpu", "--resume"], capsys)
+    assert outcome.code == 0, outcome.err
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(whole / "episodes.parquet"), pd.read_parquet(out / "episodes.parquet")
+    )
