@@ -3,7 +3,8 @@
 The output layer beta (N x m, the last hidden layer's N3 outputs plus a constant 1, so the
 bias is a row of beta) is updated by block recursive least squares (Eq. 2.43-2.46) while
 every other weight stays frozen. The literal form builds the N x N matrix K_t (O(N^3))
-and drifts in float32; here P = A^+ is kept in float64 and updated in the gain form
+and drifts in float32; here P = A^+ is kept in float64 (or, on request, float32 with
+everything but P in float64: ``EQLMConfig.precision``) and updated in the gain form
 
     S = H P H^T + I_k                    (k x k, Cholesky-factorised)
     G = P H^T S^-1                       (N x k)
@@ -19,12 +20,14 @@ and left unchanged, never allowed to corrupt the others.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+_DTYPES = (torch.float64, torch.float32)
 
 
 class EQLMError(ValueError):
@@ -38,12 +41,12 @@ class UpdateReport:
     failed: dict[int, str]
 
 
-def _batched(*arrays: Array) -> tuple[list[Array], bool]:
+def _batched(*arrays: Any) -> tuple[list[Any], bool]:
     single = arrays[0].ndim == 2
     return [a[None] if single else a for a in arrays], single
 
 
-def _check(P: Array, beta: Array, H: Array, T: Array) -> None:
+def _check(P: Any, beta: Any, H: Any, T: Any) -> None:
     b, n, n2 = P.shape
     if (
         n != n2
@@ -72,16 +75,52 @@ def eqlm_update_literal(P: Array, beta: Array, H: Array, T: Array) -> tuple[Arra
     return (P_new[0], beta_new[0]) if single else (P_new, beta_new)
 
 
+def _as_tensors(
+    P: Any, beta: Any, H: Any, T: Any, inplace: bool
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, bool]:
+    """The four inputs as torch tensors (numpy arrays: zero-copy views) with a leading agent
+    dimension; P keeps float32 if it is float32, everything else takes beta's dtype."""
+    if isinstance(P, torch.Tensor):
+        if not isinstance(beta, torch.Tensor) or beta.dtype not in _DTYPES:
+            raise EQLMError("with P a tensor, beta must be a float32 or float64 tensor")
+        if P.dtype not in _DTYPES:
+            raise EQLMError(f"P must be float32 or float64, not {P.dtype}")
+        if inplace and not (P.is_contiguous() and beta.is_contiguous()):
+            raise EQLMError("inplace=True needs P and beta as contiguous tensors")
+        work = {"dtype": beta.dtype, "device": beta.device}
+        Ht, Tt = torch.as_tensor(H, **work), torch.as_tensor(T, **work)  # type: ignore[arg-type]
+        (Pt, Bt, Ht, Tt), single = _batched(P, beta, Ht, Tt)
+        return Pt, Bt, Ht, Tt, single
+    p_dtype = np.float32 if np.asarray(P).dtype == np.float32 else np.float64
+    if inplace and not all(
+        isinstance(x, np.ndarray) and x.dtype == dtype and x.flags.c_contiguous
+        for x, dtype in ((P, p_dtype), (beta, np.float64))
+    ):
+        raise EQLMError(
+            "inplace=True needs P (float64 or float32) and beta (float64) as C-contiguous arrays"
+        )
+    arrays = [np.asarray(P, dtype=p_dtype)] + [np.asarray(x, np.float64) for x in (beta, H, T)]
+    (Pn, Bn, Hn, Tn), single = _batched(*arrays)
+    Pt, Bt, Ht, Tt = (torch.from_numpy(np.ascontiguousarray(x)) for x in (Pn, Bn, Hn, Tn))
+    return Pt, Bt, Ht, Tt, single
+
+
 def eqlm_update(
-    P: Array,
-    beta: Array,
-    H: Array,
-    T: Array,
+    P: Any,
+    beta: Any,
+    H: Any,
+    T: Any,
     symmetric: bool = True,
     report: UpdateReport | None = None,
     inplace: bool = False,
-) -> tuple[Array, Array]:
-    """One EQLM update in the gain form (see the module docstring), float64.
+    resymmetrise: bool | None = None,
+) -> tuple[Any, Any]:
+    """One EQLM update in the gain form (see the module docstring).
+
+    P is float64, or float32 to halve the memory traffic that bounds many agents: then P
+    alone is float32 (stored, ``H P`` and the downdate), while S, its Cholesky factor, the
+    gain, the residual and beta stay in beta's dtype (float64, except on a device without
+    it). numpy arrays work on the CPU; torch tensors on any device.
 
     Args:
         P: (.., N, N) current A^+; symmetric positive definite unless ``symmetric=False``.
@@ -89,27 +128,30 @@ def eqlm_update(
         H: (.., k, N) hidden features of the batch (with the constant 1 column).
         T: (.., k, m) targets.
         symmetric: use the symmetric downdate P - G S G^T; False uses P - G H P, which is
-            what the thesis's (non-symmetric) Eq. 6.5 initialisation needs.
+            what the thesis's (non-symmetric) Eq. 6.5 initialisation needs (float64 only).
         report: filled with the agents that could not be updated (left unchanged).
-        inplace: overwrite ``P`` and ``beta`` (contiguous float64 arrays) instead of
+        inplace: overwrite ``P`` and ``beta`` (contiguous arrays or tensors) instead of
             allocating new ones: for hundreds of agents P is hundreds of MB, and a fresh
             buffer per update costs more than the arithmetic.
+        resymmetrise: set P to (P + P^T) / 2 after the downdate. On the CPU, P - W^T W
+            comes out exactly symmetric and this pass would double the memory traffic, so
+            the default (None) does it only on other devices, whose batched products do
+            not promise it.
 
     Returns:
-        (P_new, beta_new): new arrays, or ``P`` and ``beta`` themselves when ``inplace``.
+        (P_new, beta_new): new arrays (tensors for tensor inputs), or ``P`` and ``beta``
+        themselves when ``inplace``.
     """
-    if inplace and not all(
-        isinstance(x, np.ndarray) and x.dtype == np.float64 and x.flags.c_contiguous
-        for x in (P, beta)
-    ):
-        raise EQLMError("inplace=True needs P and beta as C-contiguous float64 arrays")
-    (P, beta, H, T), single = _batched(*(np.asarray(x, dtype=np.float64) for x in (P, beta, H, T)))
-    _check(P, beta, H, T)
-    k = H.shape[1]
-    Pt, Ht, Tt, Bt = (torch.from_numpy(np.ascontiguousarray(x)) for x in (P, H, T, beta))
+    Pt, Bt, Ht, Tt, single = _as_tensors(P, beta, H, T, inplace)
+    _check(Pt, Bt, Ht, Tt)
+    if not symmetric and Pt.dtype != Bt.dtype:
+        raise EQLMError("a float32 P needs the symmetric downdate (symmetric=True)")
+    k = Ht.shape[1]
     finite = torch.isfinite(Ht).flatten(1).all(1) & torch.isfinite(Tt).flatten(1).all(1)
-    eye = torch.eye(k, dtype=torch.float64)
-    HP = Ht @ Pt  # (b, k, N)
+    eye = torch.eye(k, dtype=Bt.dtype, device=Bt.device)
+    # The N x N products run in P's dtype; the k x N results go on in beta's (a no-op
+    # when both are float64).
+    HP = (Ht.to(Pt.dtype) @ Pt).to(Bt.dtype)  # (b, k, N)
     S = HP @ Ht.transpose(1, 2) + eye
     if symmetric:
         L, info = torch.linalg.cholesky_ex(S)
@@ -120,28 +162,26 @@ def eqlm_update(
         # construction, and P is read once and written once (what bounds 512 agents).
         W = torch.where(ok, torch.linalg.solve_triangular(L, HP, upper=False), 0.0)
         Gt = torch.linalg.solve_triangular(L.transpose(1, 2), W, upper=True)  # S^-1 H P
+        Wp = W.to(Pt.dtype)
+        left, right = Wp.transpose(1, 2), Wp
     else:
         # P not symmetric (Eq. 6.5): G = P H^T S^-1, i.e. S^T G^T = H P^T, and P' = P - G H P.
         Gt, info = torch.linalg.solve_ex(S.transpose(1, 2), Ht @ Pt.transpose(1, 2))
         ok = (finite & (info == 0))[:, None, None]
         Gt = torch.where(ok, Gt, 0.0)
         HP = torch.where(ok, HP, 0.0)  # a NaN row must not reach P through 0 * NaN
+        left, right = Gt.transpose(1, 2), HP
     G = Gt.transpose(1, 2)
     residual = torch.where(ok, Tt - Ht @ Bt, 0.0)
     if inplace:
-        P_new = (
-            Pt.baddbmm_(W.transpose(1, 2), W, alpha=-1.0)
-            if symmetric
-            else Pt.baddbmm_(G, HP, alpha=-1.0)
-        )
+        P_new = Pt.baddbmm_(left, right, alpha=-1.0)
         beta_new = Bt.baddbmm_(G, residual)
     else:
-        P_new = (
-            torch.baddbmm(Pt, W.transpose(1, 2), W, alpha=-1.0)
-            if symmetric
-            else (torch.baddbmm(Pt, G, HP, alpha=-1.0))
-        )
+        P_new = torch.baddbmm(Pt, left, right, alpha=-1.0)
         beta_new = torch.baddbmm(Bt, G, residual)
+    if P_new.device.type != "cpu" if resymmetrise is None else resymmetrise:
+        # (a + b) / 2 rounds the same as (b + a) / 2: exactly symmetric whatever the kernel.
+        P_new.copy_(torch.add(P_new, P_new.transpose(1, 2)).mul_(0.5))
     if report is not None:
         for i in torch.nonzero(~ok.flatten()).flatten().tolist():
             report.failed[i] = (
@@ -149,6 +189,12 @@ def eqlm_update(
                 if not bool(finite[i])
                 else "H P H^T + I is singular or not positive definite"
             )
+    if inplace:
+        # The caller's own objects: an array viewing a tensor viewing the caller's array
+        # would chain one more pair onto P at every update (a leak of the whole history).
+        return P, beta
+    if isinstance(P, torch.Tensor):
+        return (P_new[0], beta_new[0]) if single else (P_new, beta_new)
     out_P, out_b = P_new.numpy(), beta_new.numpy()
     return (out_P[0], out_b[0]) if single else (out_P, out_b)
 

@@ -2,9 +2,12 @@
 
 A agents (e.g. the cells of the 512-agent grid) run in one vector env. Each has frozen
 hidden layers and a frozen target network (from a pretrained DQN), its own output layer
-beta and P = A^+ (float64), and its own random stream (the update seed). Every n_step
-environment steps each agent updates with its n_step newest transitions plus k_agent
-transitions from its agent/demonstration memory and k_random from a random-policy memory.
+beta and P = A^+ (float64, or float32 on request), and its own random stream (the update
+seed). Every n_step environment steps each agent updates with its n_step newest transitions
+plus k_agent transitions from its agent/demonstration memory and k_random from a
+random-policy memory. The environments and the memories stay numpy on the host; with
+``device`` the networks, beta and P live on an accelerator (on the CPU they are numpy
+arrays, as the stored grids were computed).
 """
 
 from __future__ import annotations
@@ -15,13 +18,14 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 import torch
+from pydantic import model_validator
 
-from agents.config import AgentConfig
+from agents.config import AgentConfig, AgentConfigError
 from agents.eqlm import UpdateReport, eqlm_update, init_regularised, init_thesis
 from agents.evaluate import finish_by_guidance
 from agents.qnet import Params, forward
 from lander.config import EnvConfig
-from lander.configmodel import Count, Fraction, NonNegativeInt, Positive
+from lander.configmodel import Count, Fraction, NonNegativeInt, Positive, require
 from lander.core import TERMINAL_KEYS
 from lander.vector import PoweredDescentVectorEnv
 from lander.vocabulary import ISOLATED_AGENTS_SCHEME, SCHEME, derive_seed
@@ -44,6 +48,51 @@ class EQLMConfig(AgentConfig):
     gamma_bar: Positive = 1e-3
     n_init: Count = 1000
     """Transitions per source (pretrained, random, demonstration) in the init batch."""
+    precision: Literal["float64", "float32"] = "float64"
+    """dtype of P = A^+. ``float32`` halves the memory traffic that bounds the update;
+    beta, the gain and the residual stay float64. Its drift against float64 over a grid
+    cell is measured in benchmarks/eqlm_float32_drift.py (BENCHMARKS.md)."""
+    device: Literal["cpu", "cuda", "mps"] = "cpu"
+    """Where the networks, beta and P live; the environments and memories stay on the
+    host. ``mps`` has no float64, so there everything is float32."""
+
+    @model_validator(mode="after")
+    def _consistent(self) -> EQLMConfig:
+        require(
+            self.precision == "float64" or self.init == "regularised",
+            "precision",
+            self.precision,
+            "'float64' with init = 'thesis' (its P is not symmetric; float32 keeps only "
+            "the symmetric downdate)",
+        )
+        require(
+            self.device != "mps" or self.precision == "float32",
+            "device",
+            self.device,
+            "'cpu' or 'cuda' with precision = 'float64' ('mps' has no float64: set "
+            "precision = 'float32')",
+        )
+        return self
+
+
+def available_devices() -> list[str]:
+    """The values of ``EQLMConfig.device`` this machine can run."""
+    found = ["cpu"]
+    if torch.cuda.is_available():
+        found.append("cuda")
+    if torch.backends.mps.is_available():
+        found.append("mps")
+    return found
+
+
+def check_device(device: str) -> None:
+    """Raise a one-line :class:`AgentConfigError` unless ``device`` is available here."""
+    here = available_devices()
+    if device not in here:
+        raise AgentConfigError(
+            f"device = {device!r} is not available on this machine; available: "
+            + ", ".join(repr(d) for d in here)
+        )
 
 
 @dataclass
@@ -85,18 +134,23 @@ def random_memory(n: int, seed: int, observation: str = "raw") -> Memory:
 
 
 def split_network(params: Params) -> tuple[Params, np.ndarray]:
-    """Hidden layers (frozen) and the output layer as beta (A, N3 + 1, m), bias last."""
-    hidden = [p.detach() for p in params[:-2]]
-    w, b = params[-2].detach().double().numpy(), params[-1].detach().double().numpy()
+    """Hidden layers (frozen, on the host) and the output layer as beta (A, N3 + 1, m),
+    bias last."""
+    hidden = [p.detach().cpu() for p in params[:-2]]
+    w, b = (p.detach().cpu().double().numpy() for p in params[-2:])
     return hidden, np.concatenate([w, b], axis=1)
+
+
+def _last_hidden(hidden: Params, obs: torch.Tensor) -> torch.Tensor:
+    h = obs
+    for layer in range(len(hidden) // 2):
+        h = torch.tanh(torch.baddbmm(hidden[2 * layer + 1], h, hidden[2 * layer]))
+    return h
 
 
 def features(hidden: Params, obs: torch.Tensor) -> np.ndarray:
     """Last hidden layer's outputs with the constant 1 appended: (A, n, N3 + 1) float64."""
-    h = obs
-    for layer in range(len(hidden) // 2):
-        h = torch.tanh(torch.baddbmm(hidden[2 * layer + 1], h, hidden[2 * layer]))
-    out = h.double().numpy()
+    out = _last_hidden(hidden, obs).double().numpy()
     return np.concatenate([out, np.ones((*out.shape[:2], 1))], axis=2)
 
 
@@ -106,14 +160,19 @@ class EQLMAgents:
 
     hidden: Params
     target: Params
-    beta: np.ndarray
-    P: np.ndarray
+    beta: Any
+    """(A, N, m) float64: a numpy array on the CPU, else a tensor on the device."""
+    P: Any
+    """(A, N, N) in ``config.precision``: numpy on the CPU, else a tensor on the device."""
     config: EQLMConfig
     agent_memory: Memory
     random_memory: Memory
     rngs: list[np.random.Generator]
     symmetric: bool = True
     failed: dict[int, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_device(self.config.device)
 
     @classmethod
     def from_pretrained(
@@ -129,6 +188,7 @@ class EQLMAgents:
     ) -> EQLMAgents:
         """Initialise A agents from A pretrained networks (batched like the DQN's)."""
         hidden, beta0 = split_network(params)
+        target = [p.detach().cpu() for p in target]  # the init batch is built on the host
         agents = cls(
             hidden,
             target,
@@ -158,16 +218,58 @@ class EQLMAgents:
             agents.P = init_thesis(beta0, H, T)
         agents.P = np.ascontiguousarray(agents.P)
         agents.beta = np.ascontiguousarray(agents.beta)
+        agents.place()
         return agents
+
+    def place(self) -> None:
+        """Cast P to the configured precision and move the networks, beta and P to the
+        configured device (on the CPU, beta and P stay numpy arrays)."""
+        c = self.config
+        self.P = np.ascontiguousarray(
+            self.P, np.float32 if c.precision == "float32" else np.float64
+        )
+        if c.device != "cpu":
+            self.to_device(c.device)
+
+    def to_device(self, device: str | torch.device) -> None:
+        """The networks, beta and P as tensors on ``device``, which is what a configured
+        device other than the CPU does (``"cpu"`` gives CPU tensors: the same code path,
+        for checking it without an accelerator)."""
+        dev = torch.device(device)
+        work = torch.float32 if dev.type == "mps" else torch.float64  # MPS has no float64
+        P = torch.as_tensor(self.P)
+        self.hidden = [p.to(dev) for p in self.hidden]
+        self.target = [p.to(dev) for p in self.target]
+        self.P = (P.to(work) if P.dtype == torch.float64 else P).to(dev).contiguous()
+        self.beta = torch.as_tensor(self.beta).to(work).to(dev).contiguous()
 
     @property
     def n(self) -> int:
         return int(self.beta.shape[0])
 
+    @property
+    def on_host(self) -> bool:
+        """Whether beta and P are numpy arrays (the CPU) rather than device tensors."""
+        return isinstance(self.beta, np.ndarray)
+
+    def _on_device(self, x: np.ndarray, dtype: torch.dtype | None = None) -> torch.Tensor:
+        """A host array as a tensor in ``dtype`` (default beta's) on beta's device."""
+        t = torch.from_numpy(np.ascontiguousarray(x))
+        return t.to(dtype or self.beta.dtype).to(self.beta.device)
+
+    def _features(self, hidden: Params, obs: np.ndarray) -> Any:
+        """:func:`features` of host observations: numpy on the CPU, else a tensor in
+        beta's dtype on its device."""
+        o = torch.from_numpy(np.ascontiguousarray(obs, np.float32))
+        if self.on_host:
+            return features(hidden, o)
+        h = _last_hidden(hidden, o.to(self.beta.device)).to(self.beta.dtype)
+        return torch.cat([h, torch.ones_like(h[..., :1])], dim=2)
+
     def q_values(self, obs: np.ndarray) -> np.ndarray:
-        """Q (A, n, m) for observations (A, n, obs_dim)."""
-        h = features(self.hidden, torch.from_numpy(np.ascontiguousarray(obs, np.float32)))
-        return h @ self.beta
+        """Q (A, n, m) for observations (A, n, obs_dim), on the host."""
+        q = self._features(self.hidden, obs) @ self.beta
+        return q if self.on_host else q.cpu().numpy()
 
     def targets_for(
         self,
@@ -183,21 +285,26 @@ class EQLMAgents:
         ``agent``, or those of the agents ``rows`` (len(rows), k, ...) with ``rows``.
         """
         obs, action, reward, next_obs, done = batch
-        sl: slice | np.ndarray = slice(None) if agent is None else slice(agent, agent + 1)
+        sl: Any = slice(None) if agent is None else slice(agent, agent + 1)
         if rows is not None:
-            sl = rows
+            sl = rows if self.on_host else torch.as_tensor(rows, device=self.beta.device)
         hidden = [p[sl] for p in self.hidden]
-        o = torch.from_numpy(np.ascontiguousarray(obs, np.float32))
-        no = torch.from_numpy(np.ascontiguousarray(next_obs, np.float32))
         if agent is not None:
-            o, no = o[None], no[None]
+            obs, next_obs = obs[None], next_obs[None]
             action, reward, done = action[None], reward[None], done[None]
-        H = features(hidden, o)
+        H = self._features(hidden, obs)
         T = H @ self.beta[sl]
+        no = torch.from_numpy(np.ascontiguousarray(next_obs, np.float32))
         with torch.no_grad():
-            q_next = forward([p[sl] for p in self.target], no).amax(dim=2).double().numpy()
-        y = reward + self.config.gamma * (1.0 - done) * q_next
-        np.put_along_axis(T, action[..., None].astype(np.int64), y[..., None], axis=2)
+            q = forward([p[sl] for p in self.target], no.to(self.beta.device)).amax(dim=2)
+        gamma = self.config.gamma
+        if self.on_host:
+            y = reward + gamma * (1.0 - done) * q.double().numpy()
+            np.put_along_axis(T, action[..., None].astype(np.int64), y[..., None], axis=2)
+        else:
+            r, d = self._on_device(reward), self._on_device(done)
+            y = r + gamma * (1.0 - d) * q.to(T.dtype)
+            T.scatter_(2, self._on_device(action, torch.int64)[..., None], y[..., None])
         return (H[0], T[0]) if agent is not None else (H, T)
 
     def update(self, recent: tuple[np.ndarray, ...], active: np.ndarray | None = None) -> None:
@@ -229,17 +336,22 @@ class EQLMAgents:
             self.failed.update(report.failed)
             return
         H, T = self.targets_for(batch, rows=rows)
+        at: Any = rows if self.on_host else torch.as_tensor(rows, device=self.beta.device)
         P, beta = eqlm_update(
-            np.ascontiguousarray(self.P[rows]),
-            np.ascontiguousarray(self.beta[rows]),
+            _contiguous(self.P[at]),
+            _contiguous(self.beta[at]),
             H,
             T,
             self.symmetric,
             report,
             inplace=True,
         )
-        self.P[rows], self.beta[rows] = P, beta
+        self.P[at], self.beta[at] = P, beta
         self.failed.update({int(rows[i]): why for i, why in report.failed.items()})
+
+
+def _contiguous(x: Any) -> Any:
+    return np.ascontiguousarray(x) if isinstance(x, np.ndarray) else x.contiguous()
 
 
 def run_online(
@@ -326,6 +438,8 @@ __all__ = [
     "EQLMConfig",
     "Memory",
     "agent_test_tables",
+    "available_devices",
+    "check_device",
     "features",
     "landing_seed",
     "random_memory",

@@ -3,21 +3,31 @@
     python benchmarks/eqlm_update.py [--quick] [--json FILE]
 
 The 300-200-300 network of Table 6.1: N = 300 hidden units plus the bias, k = 40
-transitions per update, m = 27 actions, float64, one thread (one core).
+transitions per update, m = 27 actions, one thread (one core); float64, and float32 P
+(``EQLMConfig.precision``) measured in the same run. The drift summary: beta and P of a
+float32 P against float64 after the same updates (open loop: the same H and T for both;
+the closed-loop drift over whole grid cells is benchmarks/eqlm_float32_drift.py).
 """
 
 from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
 from _common import machine, parser, write_json
 
 from agents.eqlm import eqlm_update, eqlm_update_literal, init_regularised
+from agents.eqlm_agent import features, random_memory, split_network
+from agents.qnet import init_params
 
 N, K, M = 301, 40, 27
+#: Updates of the drift summary: about a grid cell's (1000 episodes of ~200 steps, one
+#: update every 4 steps).
+DRIFT_UPDATES = 50_000
 
 
 def problem(batch: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
@@ -28,7 +38,34 @@ def problem(batch: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
     return P, beta, H, T
 
 
-def median_ms(fn, repeats: int, inner: int) -> float:  # type: ignore[no-untyped-def]
+def drift(updates: int) -> dict[str, Any]:
+    """beta and P of a float32 P against float64 after ``updates`` identical updates.
+
+    H holds the features of a Glorot-initialised Table 6.1 network on random-policy states
+    (correlated, as a network's features are, unlike random numbers), T random targets.
+    """
+    rng = np.random.default_rng(1)
+    mem = random_memory(20_000, seed=1)
+    hidden, _ = split_network(init_params([mem.obs.shape[1], 300, 200, 300, M], [rng]))
+    feats = features(hidden, torch.from_numpy(mem.obs[None].astype(np.float32)))[0]
+    P, beta = init_regularised(feats[:3000], rng.normal(size=(3000, M)))
+    P32, b32 = P.astype(np.float32), beta.copy()
+    for _ in range(updates):
+        H, T = feats[rng.integers(0, len(feats), K)], rng.normal(size=(K, M))
+        eqlm_update(P, beta, H, T, inplace=True)
+        eqlm_update(P32, b32, H, T, inplace=True)
+    e64, e32 = np.linalg.eigvalsh(P), np.linalg.eigvalsh(P32.astype(np.float64))
+    return {
+        "drift_updates": updates,
+        "drift_beta_rel_f32": float(np.linalg.norm(b32 - beta) / np.linalg.norm(beta)),
+        "drift_P_rel_f32": float(np.linalg.norm(P32 - P) / np.linalg.norm(P)),
+        "drift_P_f32_symmetric": bool(np.array_equal(P32, P32.T)),
+        "drift_P_f64_min_over_max_eigenvalue": float(e64[0] / e64[-1]),
+        "drift_P_f32_min_over_max_eigenvalue": float(e32[0] / e32[-1]),
+    }
+
+
+def median_ms(fn: Callable[[], object], repeats: int, inner: int) -> float:
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -36,6 +73,19 @@ def median_ms(fn, repeats: int, inner: int) -> float:  # type: ignore[no-untyped
             fn()
         times.append((time.perf_counter() - t0) / inner * 1e3)
     return statistics.median(times)
+
+
+def paired_ms(
+    f64: Callable[[], object], f32: Callable[[], object], repeats: int, inner: int
+) -> tuple[float, float, float]:
+    """Medians of float64 and float32 timings taken turn about, and the median of each
+    turn's float64 / float32 ratio (what a busy machine's load leaves comparable)."""
+    pairs = [(median_ms(f64, 1, inner), median_ms(f32, 1, inner)) for _ in range(repeats)]
+    return (
+        statistics.median(a for a, _ in pairs),
+        statistics.median(b for _, b in pairs),
+        statistics.median(a / b for a, b in pairs),
+    )
 
 
 def main() -> None:
@@ -46,15 +96,23 @@ def main() -> None:
     P, beta, H, T = (x[0] for x in problem(1, rng))
     gain = median_ms(lambda: eqlm_update(P, beta, H, T), repeats, 50)
     P1, b1 = P.copy(), beta.copy()
-    gain_inplace = median_ms(lambda: eqlm_update(P1, b1, H, T, inplace=True), repeats, 50)
+    P2, b2 = P.astype(np.float32), beta.copy()
+    gain_inplace, gain_inplace_f32, gain_ratio = paired_ms(
+        lambda: eqlm_update(P1, b1, H, T, inplace=True),
+        lambda: eqlm_update(P2, b2, H, T, inplace=True),
+        repeats,
+        50,
+    )
     literal = median_ms(lambda: eqlm_update_literal(P, beta, H, T), repeats, 5)
-    results = {
+    results: dict[str, Any] = {
         "machine": machine(),
         "repeats": repeats,
         "gain_ms": gain,
         "gain_inplace_ms": gain_inplace,
         "literal_ms": literal,
         "literal_vs_gain": literal / gain,
+        "gain_inplace_ms_f32": gain_inplace_f32,
+        "gain_inplace_f64_over_f32": gain_ratio,
     }
     for batch in (64, 512):
         if args.quick and batch == 512:
@@ -72,11 +130,20 @@ def main() -> None:
             )
         )
 
-        def update(Pb=Pb, bb=bb, Hb=Hb, Tb=Tb) -> None:  # type: ignore[no-untyped-def]
+        P32, b32 = Pb.astype(np.float32), bb.copy()
+
+        def update(Pb=Pb, bb=bb, Hb=Hb, Tb=Tb) -> None:
             eqlm_update(Pb, bb, Hb, Tb, inplace=True)
 
-        total = median_ms(update, batch_repeats, batch_inner)
-        results[f"batched_{batch}_ms_per_agent"] = total / batch
+        def update32(P32=P32, b32=b32, Hb=Hb, Tb=Tb) -> None:
+            eqlm_update(P32, b32, Hb, Tb, inplace=True)
+
+        t64, t32, ratio = paired_ms(update, update32, batch_repeats, batch_inner)
+        results[f"batched_{batch}_ms_per_agent"] = t64 / batch
+        results[f"batched_{batch}_ms_per_agent_f32"] = t32 / batch
+        results[f"batched_{batch}_f64_over_f32"] = ratio
+        del Pb, bb, Hb, Tb, P32, b32
+    results.update(drift(200 if args.quick else DRIFT_UPDATES))
     results["thesis_i7_ms"] = 5.06
     results["thesis_jetson_nano_ms"] = 47.5
     write_json(args.json, results)

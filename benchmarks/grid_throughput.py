@@ -6,12 +6,16 @@ Cells are Algorithm 3 agents on the Table 6.1 network (300-200-300, raw state, 2
 actions; Glorot-initialised: the timing does not depend on the weights), in the disturbed
 scenario, updating every 4 steps with k = 40. The projection of the full 512-cell grid
 (500 + 500 episodes per cell) uses the best of those rates on both cores and the mean
-episode length measured in the same run.
+episode length measured in the same run. At B = 8 and 64 a float32 P
+(``EQLMConfig.precision``) runs turn about with float64 (medians of 3 pairs; ``--repeats``),
+and its projection uses its own best rate.
 """
 
 from __future__ import annotations
 
+import statistics
 import time
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -22,12 +26,14 @@ from agents.qnet import init_params
 from lander.config import make_config
 from lander.vector import PoweredDescentVectorEnv
 
+Precision = Literal["float64", "float32"]
 
-def agents_for(batch: int, memory: Memory) -> EQLMAgents:
+
+def agents_for(batch: int, memory: Memory, precision: Precision = "float64") -> EQLMAgents:
     rngs = [np.random.default_rng([7, i]) for i in range(batch)]
     params = init_params([7, 300, 200, 300, 27], rngs)
     target = [p.clone() for p in params]
-    config = EQLMConfig(n_init=300)
+    config = EQLMConfig(n_init=300, precision=precision)
     return EQLMAgents.from_pretrained(
         params,
         target,
@@ -40,13 +46,16 @@ def agents_for(batch: int, memory: Memory) -> EQLMAgents:
     )
 
 
-def rate(batch: int, steps: int, memory: Memory) -> tuple[float, float]:
+def rate(
+    batch: int, steps: int, memory: Memory, precision: Precision = "float64"
+) -> tuple[float, float]:
     """(agent-steps/s, mean episode length) over ``steps`` batched steps."""
     env_config = make_config("disturbed", observation="raw")
-    agents = agents_for(batch, memory)
+    agents = agents_for(batch, memory, precision)
     env = PoweredDescentVectorEnv(batch, config=env_config)
     obs, _ = env.reset(seed=list(range(batch)))
-    buffer, lengths = [], []
+    buffer: list[tuple[np.ndarray, ...]] = []
+    lengths: list[int] = []
     t0 = time.perf_counter()
     for _ in range(steps):
         q = agents.q_values(obs[:, None, :])[:, 0]
@@ -71,21 +80,34 @@ def main() -> None:
     torch.set_num_threads(1)
     memory = random_memory(3000, seed=0)
     steps = 200 if args.quick else 1000
-    results: dict[str, object] = {"machine": machine(), "steps": steps}
-    lengths = []
-    for batch in (1, 8, 64):
-        r, length = rate(batch, steps, memory)
-        results[f"agent_steps_per_s_b{batch}"] = r
-        lengths.append(length)
+    results: dict[str, Any] = {"machine": machine(), "steps": steps}
+    lengths: list[float] = []
+    rates: dict[tuple[str, int], float] = {}
+    rates["float64", 1], length = rate(1, steps, memory)
+    lengths.append(length)
+    results["agent_steps_per_s_b1"] = rates["float64", 1]
+    repeats = args.repeats or (1 if args.quick else 3)
+    for batch in (8, 64):
+        # float64 and float32 turn about, so that both see the same load.
+        pairs = []
+        for _ in range(repeats):
+            r64, length = rate(batch, steps, memory)
+            if not pairs:  # the same seeds fly the same episodes each time
+                lengths.append(length)
+            pairs.append((r64, rate(batch, steps, memory, "float32")[0]))
+        rates["float64", batch] = statistics.median(a for a, _ in pairs)
+        rates["float32", batch] = statistics.median(b for _, b in pairs)
+        results[f"agent_steps_per_s_b{batch}"] = rates["float64", batch]
+        results[f"agent_steps_per_s_b{batch}_f32"] = rates["float32", batch]
+        results[f"f32_over_f64_b{batch}"] = statistics.median(b / a for a, b in pairs)
     mean_len = float(np.mean([x for x in lengths if x < 500] or [500.0]))
     total_steps = 512 * (500 + 500) * mean_len
     results["mean_episode_steps"] = mean_len
-    best = max((1, 8, 64), key=lambda b: results[f"agent_steps_per_s_b{b}"])  # type: ignore[arg-type,return-value]
-    results["best_batch"] = best
-    # Two processes (one per core) at the best batch size.
-    results["projected_grid_hours"] = (
-        total_steps / (2 * results[f"agent_steps_per_s_b{best}"]) / 3600  # type: ignore[operator]
-    )
+    for precision, suffix in (("float64", ""), ("float32", "_f32")):
+        best = max((b for p, b in rates if p == precision), key=lambda b: rates[precision, b])
+        results[f"best_batch{suffix}"] = best
+        # Two processes (one per core) at the best batch size.
+        results[f"projected_grid_hours{suffix}"] = total_steps / (2 * rates[precision, best]) / 3600
     write_json(args.json, results)
 
 

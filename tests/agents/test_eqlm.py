@@ -165,12 +165,13 @@ def test_inplace_update_equals_the_copying_one_and_isolates_nan():
     want_P, want_b = eqlm_update(P, beta, H, T)
     P_before = P.copy()
     got_P, got_b = eqlm_update(P, beta, H, T, inplace=True)
-    assert got_P is not None and np.shares_memory(got_P, P)
+    assert got_P is P and got_b is beta  # the caller's own arrays, not views chained on them
     np.testing.assert_array_equal(got_P, want_P)
     np.testing.assert_array_equal(got_b, want_b)
     np.testing.assert_array_equal(P[1], P_before[1])  # the broken agent is untouched
-    with pytest.raises(EQLMError, match="inplace"):
-        eqlm_update(P.astype(np.float32), beta, H, T, inplace=True)
+    for bad_P, bad_beta in ((P.transpose(0, 2, 1), beta), (P, beta.astype(np.float32))):
+        with pytest.raises(EQLMError, match="inplace"):  # not contiguous; beta not float64
+            eqlm_update(bad_P, bad_beta, H, T, inplace=True)
 
 
 def test_online_test_episodes_with_the_terminal_descent():
