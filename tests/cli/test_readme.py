@@ -402,7 +402,7 @@ def _env(extra: dict[str, str]) -> dict[str, str]:
 
 def command_argv(command: str, root: Path, port: int | None = None) -> tuple[list[str], dict]:
     """The argv and environment that run a ``lander`` command line as typed."""
-    command = command.replace("{specs}", str(STAND_INS))
+    command = command.replace("{specs}", str(STAND_INS)).replace("{repo}", str(REPO))
     if port is not None:
         command = command.replace("{port}", str(port))
     extra, words = _words(command)
