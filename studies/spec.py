@@ -407,8 +407,8 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
     problem = check_pbt(spec, kind)
     if problem is not None:
         raise SpecError(f"{source}: {problem}")
+    spec.parallel.check(spec, kind, source)  # first: a program refuses any pruner
     _check_pruner(spec, kind, source)
-    spec.parallel.check(spec, kind, source)
     if spec.search_space_fn is not None and spec.search_space_fn != kind.search_space_name:
         raise SpecError(
             f"{source}: search_space_fn: {spec.search_space_fn!r} is not registered for "

@@ -211,6 +211,10 @@ BAD = [
         {"pruner": {"type": "median", "report_every": 2}},
         "parallel.trials_per_program: 2 with the 'median' pruner",
     ),
+    (  # refused for the program first, not for the default report_every (100 episodes)
+        {"pruner": {"type": "median"}},
+        "parallel.trials_per_program: 2 with the 'median' pruner",
+    ),
     (
         {"parallel": {**TINY["parallel"], "seed_waves": 2}},
         "parallel.trials_per_program: 2 with parallel.seed_waves = 2 (seed tasks only); "
