@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import statistics
 import time
 from collections.abc import Callable
@@ -47,6 +48,52 @@ def machine() -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "processor": platform.processor() or platform.machine(),
     }
+
+
+RUN_FILE = "run.json"
+"""What a finished run of a long benchmark leaves in its folder (``--root --resume``)."""
+
+
+def add_root_options(p: argparse.ArgumentParser) -> None:
+    """``--root DIR`` (keep the stores there) and ``--resume`` (keep its finished runs)."""
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=None,
+        help="keep the stores in this new or empty folder (default: a temporary one, removed)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="with --root: keep the runs an earlier invocation finished there, redo the rest",
+    )
+
+
+def check_root(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse ``--resume`` without ``--root``, and a used ``--root`` without ``--resume``."""
+    if args.resume and args.root is None:
+        p.error("--resume needs --root (the folder of the runs to keep)")
+    used = args.root is not None and args.root.exists() and any(args.root.iterdir())
+    if used and not args.resume:
+        # Stored studies would resume (nothing to run) and time nothing.
+        p.error(f"--root {args.root}: not empty; allowed: a new or empty folder, or --resume")
+
+
+def resumed_or_run(folder: Path, run: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """The run an earlier invocation finished in ``folder`` (its ``run.json``), or
+    ``run()`` done now from a clean folder. A run killed half-way starts again: its wall
+    time would otherwise count only the part after the resume."""
+    done = folder / RUN_FILE
+    if done.exists():
+        print(f"== {folder.name}: finished by an earlier invocation ({done})", flush=True)
+        result: dict[str, Any] = json.loads(done.read_text())
+        return result
+    shutil.rmtree(folder, ignore_errors=True)
+    result = run()
+    partial = done.with_suffix(".part")
+    partial.write_text(json.dumps(result, indent=2))
+    partial.replace(done)
+    return result
 
 
 def write_json(path: Path | None, results: dict[str, Any]) -> None:

@@ -1,6 +1,7 @@
 """PBT against TPE at equal env steps on a reduced chapter-4 problem, held-out losses.
 
-    python benchmarks/pbt_vs_tpe.py [--quick] [--json FILE] [--root DIR] [--scheduler pbt|pb2]
+    python benchmarks/pbt_vs_tpe.py [--quick] [--json FILE] [--root DIR [--resume]]
+                                    [--scheduler pbt|pb2]
 
 The problem is studies/specs/ch4-shaped-reward.toml made smaller: the reward-optimised
 preset in the shaped state at 11 kN, the reward loss (minus the mean return of the last
@@ -21,7 +22,9 @@ Equal env steps: the same number of trials as members, the same seeds and episod
 same number of seed-episodes; the env steps each actually took (the sum of every tuning
 seed run's ``episode_steps`` history in MLflow) are reported beside it, since episodes
 differ in length. Each study runs through the engine as ``lander sweep`` runs it, in its
-own stores under --root.
+own stores under --root; each finished run leaves ``ROOT/<study>/run.json``, and
+``--resume`` on the same --root keeps those runs and redoes the others from a clean folder,
+so the full run (hours) goes on across killed sessions.
 
 The winner of each study is scored on held-out seeds with the study's loss. TPE's best
 trial is trained again through the APIs of ``lander validate STUDY --top-k 1 --seeds A-B``.
@@ -43,10 +46,11 @@ import statistics
 import tempfile
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
-from _common import machine, parser, write_json
+from _common import add_root_options, check_root, machine, parser, resumed_or_run, write_json
 
 from lander.vocabulary import EPISODE_PREFIX, RUN_SEED, TAG_KIND, TAG_VALIDATION
 from studies.kind import Progress
@@ -212,13 +216,12 @@ def run_pbt(size: Size, seed: int, root: Path, scheduler: str) -> dict[str, Any]
 
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
-    p.add_argument(
-        "--root", type=Path, default=None, help="keep the stores here (default: a temporary folder)"
-    )
+    add_root_options(p)
     p.add_argument(
         "--scheduler", choices=("pbt", "pb2"), default="pbt", help="the population's scheduler"
     )
     args = p.parse_args()
+    check_root(p, args)
     size = QUICK if args.quick else FULL
     import ray
 
@@ -235,8 +238,10 @@ def main() -> None:
     runs = []
     try:
         for seed in size.study_seeds:
-            runs.append(run_tpe(size, seed, root))
-            runs.append(run_pbt(size, seed, root, args.scheduler))
+            tpe = root / make_spec(size, "tpe", seed).name
+            runs.append(resumed_or_run(tpe, partial(run_tpe, size, seed, root)))
+            pbt = root / make_spec(size, "pbt", seed, args.scheduler).name
+            runs.append(resumed_or_run(pbt, partial(run_pbt, size, seed, root, args.scheduler)))
     finally:
         ray.shutdown()
         if args.root is None:

@@ -54,17 +54,17 @@ trials (two --quick runs of the same unpruned study here took 45,073 and 44,867 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import statistics
 import tempfile
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
-from _common import machine, parser, write_json
+from _common import add_root_options, check_root, machine, parser, resumed_or_run, write_json
 
 from lander.vocabulary import EPISODE_PREFIX, RUN_SEED, TAG_KIND, TAG_VALIDATION
 from studies.kind import Progress
@@ -248,27 +248,6 @@ def run_one(size: Size, pruner: str, sampler_seed: int, root: Path) -> dict[str,
     }
 
 
-RUN_FILE = "run.json"
-
-
-def resumed_or_run(size: Size, pruner: str, sampler_seed: int, root: Path) -> dict[str, Any]:
-    """A run finished by an earlier invocation on the same --root (its ``run.json``), or
-    the run done now from a clean folder (a run killed half-way starts again: its wall
-    time would otherwise count only the part after the resume)."""
-    folder = root / make_spec(size, pruner, sampler_seed, seeds_per_task=size.seeds).name
-    done = folder / RUN_FILE
-    if done.exists():
-        print(f"== {folder.name}: finished by an earlier invocation ({done})", flush=True)
-        result: dict[str, Any] = json.loads(done.read_text())
-        return result
-    shutil.rmtree(folder, ignore_errors=True)
-    result = run_one(size, pruner, sampler_seed, root)
-    partial = done.with_suffix(".part")
-    partial.write_text(json.dumps(result, indent=2))
-    partial.replace(done)
-    return result
-
-
 def key(pruner: str) -> str:
     return "unpruned" if pruner == "none" else pruner.replace("-", "_")
 
@@ -312,30 +291,15 @@ def aggregate(runs: list[dict[str, Any]], pruners: list[str]) -> dict[str, Any]:
 
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
-    p.add_argument(
-        "--root",
-        type=Path,
-        default=None,
-        help="keep the stores in this new or empty folder (default: a temporary one, removed)",
-    )
+    add_root_options(p)
     p.add_argument(
         "--pruners",
         type=pruner_list,
         default=["hyperband"],
         help=f"pruners to compare with none, comma-separated; allowed: {', '.join(PRUNERS)}",
     )
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="with --root: keep the runs an earlier invocation finished there, redo the rest",
-    )
     args = p.parse_args()
-    if args.resume and args.root is None:
-        p.error("--resume needs --root (the folder of the runs to keep)")
-    used = args.root is not None and args.root.exists() and any(args.root.iterdir())
-    if used and not args.resume:
-        # Stored studies would resume (nothing to run) and time nothing.
-        p.error(f"--root {args.root}: not empty; allowed: a new or empty folder, or --resume")
+    check_root(p, args)
     size = QUICK if args.quick else FULL
     import ray
 
@@ -349,12 +313,13 @@ def main() -> None:
         _node_ip_address="127.0.0.1",
     )
     warm_up(cpus)
-    root = args.root or Path(tempfile.mkdtemp(prefix="pruning-bench-"))
+    root = (args.root or Path(tempfile.mkdtemp(prefix="pruning-bench-"))).resolve()
     runs = []
     try:
         for seed in size.sampler_seeds:
             for pruner in ["none", *args.pruners]:
-                runs.append(resumed_or_run(size, pruner, seed, root.resolve()))
+                folder = root / make_spec(size, pruner, seed, size.seeds).name
+                runs.append(resumed_or_run(folder, partial(run_one, size, pruner, seed, root)))
     finally:
         ray.shutdown()
         if args.root is None:

@@ -10,6 +10,7 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from cli import (
     changed_env,
@@ -45,8 +46,19 @@ COMMANDS = (
 ``add_parser(sub)`` (``sweep`` adds ``sweep`` and ``quickstart``)."""
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line: the message and where help is.
+
+    argparse prints its whole usage block above the message; for ``lander train`` that is
+    eight lines a user has to read past. Subcommand parsers are of the same class.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="lander", description="Sweeps and studies of RL agents for Mars powered descent."
     )
     sub = parser.add_subparsers(dest="command", required=True)

@@ -198,7 +198,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"MLflow store:   {mask_url(summary.tracking_uri)} (experiment {summary.experiment_id})")
     print(f"MLflow UI:        lander ui{at_tracking}")
     print(f"trials table:     lander export {name}{at_storage} --out {root}/{name}-trials.md")
-    print(f"HTML report:      lander report --experiment {name}{at_tracking} --out {root}/report")
+    report = f"lander report --experiment {name}{at_tracking} --out {root}/{name}-report"
+    print(f"HTML report:      {report}")
     print(f"Optuna dashboard: lander dashboard {name}{at_storage}")
     if "***" in at_storage + at_tracking:
         print("(*** stands for your password: type the full URL)")
@@ -242,7 +243,7 @@ def _run_grid(args: argparse.Namespace, spec: Any) -> int:
     )
     print(f"MLflow store: {mask_url(uri)} (experiment {result['experiment_id']})")
     print(f"Pareto table: lander pareto --experiment {name}{at} --format md")
-    print(f"HTML report:  lander report --experiment {name}{at} --out {root}/report")
+    print(f"HTML report:  lander report --experiment {name}{at} --out {root}/{name}-report")
     print(f"MLflow UI:    lander ui{at}")
     if args.refine is None:
         more = f"lander sweep {args.spec} --refine P,I --extra-seeds N{_root_option(root)}"
@@ -284,13 +285,18 @@ def _run_pbt(args: argparse.Namespace, spec: StudySpec, storage: str, tracking: 
     if summary.best_value is not None:
         print(
             f"best member {summary.best_member}: loss {summary.best_value:.4f}, ending with "
-            f"{summary.best_params}; lineage: {summary.best_lineage}"
+            f"{_assignments(summary.best_params)}; lineage: {summary.best_lineage}"
         )
     print(f"MLflow store:     {summary.tracking_uri} (experiment {summary.experiment_id})")
     print(f"Tune experiment:  {summary.tune_path}")
     print(f"MLflow UI:        lander ui{at}")
-    print(f"HTML report:      lander report --experiment {name}{at} --out {root}/report")
+    print(f"HTML report:      lander report --experiment {name}{at} --out {root}/{name}-report")
     return 0
+
+
+def _assignments(params: dict[str, str]) -> str:
+    """``lr=0.0001, gamma=0.99``: MLflow's parameter strings as a user writes them."""
+    return ", ".join(f"{k}={v}" for k, v in params.items()) or "(no parameters)"
 
 
 def run_quickstart(args: argparse.Namespace) -> int:

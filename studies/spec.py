@@ -378,12 +378,17 @@ class StudySpec(_Model):
 
 
 def format_validation_errors(path: str, exc: ValidationError) -> str:
-    """One ``PATH: FIELD: message`` line per error of a pydantic validation."""
+    """One line per error of a pydantic validation: ``PATH: FIELD: message``, or
+    ``PATH: FIELD = VALUE is invalid; allowed: ...`` where pydantic names what it wanted."""
     parts = []
     for err in exc.errors():
         loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
         msg = str(err["msg"]).removeprefix("Value error, ")
-        parts.append(f"{path}: {loc}: {msg}")
+        if msg.startswith("Input should be ") and "input" in err:
+            allowed = msg.removeprefix("Input should be ")
+            parts.append(f"{path}: {loc} = {err['input']!r} is invalid; allowed: {allowed}")
+        else:
+            parts.append(f"{path}: {loc}: {msg}")
     return "\n".join(parts)
 
 

@@ -251,8 +251,10 @@ class PopulationCallback(tune.Callback):
             return
         results = [t.last_result or {} for t in trials]
         done = sum(min(int(r.get(EPISODES, 0)), self.episodes) for r in results)
+        # Each member's latest score, on its curve so far: the lowest is the member leading
+        # now, which can be worse than an earlier leader's (not a best so far).
         scores = [float(r[SCORE]) for r in results if SCORE in r]
-        best = min(scores, default=float("inf"))
+        leading = min(scores, default=float("inf"))
         progress(
             Progress(
                 "population",
@@ -262,7 +264,7 @@ class PopulationCallback(tune.Callback):
                 details={
                     "running": str(sum(t.status == "RUNNING" for t in trials)),
                     "clones": str(len(self.clones)),
-                    "best": "-" if best == float("inf") else f"{best:.3f}",
+                    "leading": "-" if leading == float("inf") else f"{leading:.3f}",
                 },
             )
         )

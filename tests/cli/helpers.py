@@ -20,9 +20,8 @@ class Outcome:
 
     @property
     def error_lines(self) -> list[str]:
-        """stderr lines that are not argparse's usage block."""
-        lines = [ln for ln in self.err.splitlines() if ln.strip()]
-        return [ln for ln in lines if not ln.startswith(("usage:", " "))]
+        """stderr's non-empty lines (argparse's usage block included, were it printed)."""
+        return [ln for ln in self.err.splitlines() if ln.strip()]
 
 
 def run_main(argv: list[str], capsys: pytest.CaptureFixture[str]) -> Outcome:

@@ -30,6 +30,7 @@ CASES = [
     ([*TRAIN, "--env", 'scenario="moon"'], "--env scenario=...: set it with --scenario"),
     ([*TRAIN, "--env", 'observation="raw"'], "--env observation=...: set it with --state"),
     ([*TRAIN, "--state", "bad"], "--state"),
+    ([*TRAIN, "--device", "tpu"], "'tpu' is not a device; allowed: cpu, cuda, mps"),
     ([*TRAIN, "--env-id", "lander/PoweredDescentContinuous-v0"], "needs lander/PoweredDescent-v0"),
     ([*TRAIN, "--resume"], "--resume: run holds no checkpoint"),
     ([*TRAIN, "--preset", "nope"], "--preset"),

@@ -51,7 +51,7 @@ CASES: list[tuple[list[str], str]] = [
     ),
     (
         ["sweep", "{spec:episodes = 3=>episodes = -5}"],
-        "spec.toml: episodes: Input should be greater than or equal to 2",
+        "spec.toml: episodes = -5 is invalid; allowed: greater than or equal to 2",
     ),
     # 2. a store the user names must lie in an existing folder
     (

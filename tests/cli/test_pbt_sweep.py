@@ -82,6 +82,10 @@ def test_a_population_runs_from_lander_sweep_exploits_and_is_reported(tmp_path, 
     outcome = run_main(["sweep", str(spec), "--root", str(root)], capsys)
     assert outcome.code == 0, outcome.err
     assert "population 'pbt-e2e': 2 of 2 members" in outcome.out
+    ending = outcome.out.split("ending with ", 1)[1].split("; lineage: ", 1)[0]
+    assert sorted(a.split("=")[0] for a in ending.split(", ")) == ["eps_start", "lr"]
+    assert "'" not in ending  # values as a user writes them, not quoted strings
+    assert f"--out {root}/pbt-e2e-report" in outcome.out
     assert "population:" in outcome.err  # our progress bar; Tune's own output is off
     assert "Trial status" not in outcome.err and "Trial name" not in outcome.err
     assert (root / "tune" / "pbt-e2e" / "tuner.pkl").is_file()  # Tune's storage in our root

@@ -1,8 +1,8 @@
 """The shared options: each defined once (cli/options.py), and never read undefined.
 
 Every ``args.NAME`` a command module reads must be an option or default of each command
-that module serves; ``--root``, ``--storage``, ``--tracking-uri``, ``--ray-address`` and
-``--threads`` are added only by cli/options.py's parent parsers.
+that module serves; ``--root``, ``--storage``, ``--tracking-uri``, ``--ray-address``,
+``--threads`` and ``--device`` are added only by cli/options.py's parent parsers.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 from cli.main import build_parser
 
 CLI = Path(__file__).resolve().parents[2] / "cli"
-SHARED = ("--root", "--storage", "--tracking-uri", "--ray-address", "--threads")
+SHARED = ("--root", "--storage", "--tracking-uri", "--ray-address", "--threads", "--device")
 
 
 def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:

@@ -76,7 +76,8 @@ def test_readme_grid_commands_run_and_refine(
     out = done.stdout
     assert "grid 'b-grid-tiny': 4 cells finished (4 run now), 2 pretraining runs" in out
     assert f"lander pareto --experiment b-grid-tiny --root {root}" in out
-    assert f"lander report --experiment b-grid-tiny --root {root} --out {root}/report" in out
+    report = f"lander report --experiment b-grid-tiny --root {root} --out {root}/b-grid-tiny-report"
+    assert report in out
     assert f"lander ui --root {root}" in out
 
     # `lander sweep SPEC --refine 1,1 --extra-seeds 2 --root ROOT`, in-process.
@@ -103,7 +104,8 @@ def test_tpe_sweep_closing_lines_and_export(
     assert f"Optuna storage: {default_storage(root)}" in out
     assert f"lander ui --root {root}" in out
     assert f"lander export b-tpe-tiny --root {root}" in out
-    assert f"lander report --experiment b-tpe-tiny --root {root} --out {root}/report" in out
+    report = f"lander report --experiment b-tpe-tiny --root {root} --out {root}/b-tpe-tiny-report"
+    assert report in out
     assert f"lander dashboard b-tpe-tiny --root {root}" in out
 
     # One failed trial besides the two complete ones.

@@ -238,7 +238,7 @@ BAD = [
     ),
     (
         {"parallel": {**TINY["parallel"], "trials_per_program": 0}},
-        "parallel.trials_per_program: Input should be greater than or equal to 1",
+        "parallel.trials_per_program = 0 is invalid; allowed: greater than or equal to 1",
     ),
 ]
 

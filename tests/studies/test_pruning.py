@@ -33,8 +33,8 @@ BASE: dict[str, Any] = {
         (
             {"type": "best"},
             "reward-optimised",
-            "s.toml: pruner.type: Input should be 'median', 'percentile', 'successive-halving', "
-            "'hyperband', 'wilcoxon' or 'none'",
+            "s.toml: pruner.type = 'best' is invalid; allowed: 'median', 'percentile', "
+            "'successive-halving', 'hyperband', 'wilcoxon' or 'none'",
         ),
         (
             {"type": "median", "report_every": 10, "warmup": 3},
