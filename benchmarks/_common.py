@@ -50,6 +50,25 @@ def machine() -> dict[str, Any]:
     }
 
 
+def start_local_ray(cpus: int) -> None:
+    """A local Ray of ``cpus`` CPUs on loopback whose workers run at the driver's priority.
+
+    Ray lowers its workers' priority by 15 (``worker_niceness``), so on a shared machine
+    any other process of normal priority (a test run, an editor's linter) takes their CPU
+    first and a timed study slows down by whatever else runs. The benchmarks time the
+    workers, so they start them at the driver's niceness."""
+    import ray
+
+    os.environ.setdefault("RAY_worker_niceness", "0")
+    ray.init(
+        address="local",
+        include_dashboard=False,
+        num_cpus=cpus,
+        log_to_driver=False,
+        _node_ip_address="127.0.0.1",
+    )
+
+
 RUN_FILE = "run.json"
 """What a finished run of a long benchmark leaves in its folder (``--root --resume``)."""
 

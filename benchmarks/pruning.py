@@ -64,7 +64,15 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from _common import add_root_options, check_root, machine, parser, resumed_or_run, write_json
+from _common import (
+    add_root_options,
+    check_root,
+    machine,
+    parser,
+    resumed_or_run,
+    start_local_ray,
+    write_json,
+)
 
 from lander.vocabulary import EPISODE_PREFIX, RUN_SEED, TAG_KIND, TAG_VALIDATION
 from studies.kind import Progress
@@ -305,13 +313,7 @@ def main() -> None:
 
     t0 = time.perf_counter()
     cpus = os.cpu_count() or 1
-    ray.init(
-        address="local",
-        include_dashboard=False,
-        num_cpus=cpus,
-        log_to_driver=False,
-        _node_ip_address="127.0.0.1",
-    )
+    start_local_ray(cpus)
     warm_up(cpus)
     root = (args.root or Path(tempfile.mkdtemp(prefix="pruning-bench-"))).resolve()
     runs = []

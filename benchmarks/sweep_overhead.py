@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import ray
-from _common import machine, parser, write_json
+from _common import machine, parser, start_local_ray, write_json
 
 from agents.dqn import train
 from studies.engine import SweepOptions, run_sweep
@@ -66,13 +66,7 @@ def main() -> None:
     repeats = args.repeats or (1 if args.quick else 3)
     n, episodes = (4, 3) if args.quick else (8, 3)
     heavy_n, heavy_episodes = (4, 15) if args.quick else (6, 40)
-    ray.init(
-        address="local",
-        include_dashboard=False,
-        num_cpus=2,
-        log_to_driver=False,
-        _node_ip_address="127.0.0.1",
-    )
+    start_local_ray(2)
     overheads, speedups = [], []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)

@@ -21,6 +21,7 @@ from studies.pbt import CLONED_FROM_METRIC, LINEAGE_FILE, SCHEDULE_FILE, SCHEDUL
 from tests.cli.helpers import run_main
 
 LANDER = Path(sys.executable).parent / "lander"
+REPO = Path(__file__).resolve().parents[2]
 TINY = """
 name = "{name}"
 kind = "pbt"
@@ -75,24 +76,28 @@ def _returns(client: MlflowClient, parent: str, experiment_id: str) -> dict[int,
     return out
 
 
-def test_a_population_runs_from_lander_sweep_exploits_and_is_reported(tmp_path, capsys, local_ray):
-    spec = tmp_path / "pbt-e2e.toml"
-    spec.write_text(TINY.format(name="pbt-e2e", episodes=6))
-    root = tmp_path / "runs"
-    outcome = run_main(["sweep", str(spec), "--root", str(root)], capsys)
+def test_the_readme_population_runs_exploits_and_is_reported(
+    tmp_path, capsys, monkeypatch, local_ray
+):
+    """README's two PBT lines as typed, in a new folder (the README's test leaves them to
+    this one): ``lander sweep studies/specs/pbt-tiny.toml``, by the bundled spec's path, and
+    ``lander report --experiment pbt-tiny --out runs/pbt-report``."""
+    monkeypatch.chdir(tmp_path)
+    outcome = run_main(["sweep", str(REPO / "studies" / "specs" / "pbt-tiny.toml")], capsys)
     assert outcome.code == 0, outcome.err
-    assert "population 'pbt-e2e': 2 of 2 members" in outcome.out
+    root = tmp_path / "runs"  # the default --root, as a user gets it
+    assert "population 'pbt-tiny': 3 of 3 members" in outcome.out
     ending = outcome.out.split("ending with ", 1)[1].split("; lineage: ", 1)[0]
     assert sorted(a.split("=")[0] for a in ending.split(", ")) == ["eps_start", "lr"]
     assert "'" not in ending  # values as a user writes them, not quoted strings
-    assert f"--out {root}/pbt-e2e-report" in outcome.out
+    assert "--out runs/pbt-tiny-report" in outcome.out
     assert "population:" in outcome.err  # our progress bar; Tune's own output is off
     assert "Trial status" not in outcome.err and "Trial name" not in outcome.err
-    assert (root / "tune" / "pbt-e2e" / "tuner.pkl").is_file()  # Tune's storage in our root
+    assert (root / "tune" / "pbt-tiny" / "tuner.pkl").is_file()  # Tune's storage in our root
 
     client = MlflowClient(f"sqlite:///{root}/mlflow.db")
-    members = _members(root, "pbt-e2e")
-    assert [r.info.status for r in members] == ["FINISHED", "FINISHED"]
+    members = _members(root, "pbt-tiny")
+    assert [r.info.status for r in members] == ["FINISHED"] * 3
     eid = members[0].info.experiment_id
     # every clone is recorded as it happened, and in the lineage of the weights it made
     made = {
@@ -125,22 +130,20 @@ def test_a_population_runs_from_lander_sweep_exploits_and_is_reported(tmp_path, 
         for seed, curve in returns[m].items():
             assert curve[:at] == returns[donor][seed][:at]
             assert len(curve) == 6
-    assert returns[0] != returns[1]  # the clone explored on its own after the clone
+        # after the clone it explored on its own: its own streams, not the donor's
+        assert any(curve[at:] != returns[donor][seed][at:] for seed, curve in returns[m].items())
     for r in members:  # the schedule as metric histories too
         assert client.get_metric_history(r.info.run_id, f"{SCHEDULE_PREFIX}lr")
         assert len(client.search_runs([eid], f"tags.`{TAG_PARENT}` = '{r.info.run_id}'")) == 2
 
-    report = run_main(
-        ["report", "--experiment", "pbt-e2e", "--root", str(root), "--out", str(tmp_path / "rep")],
-        capsys,
-    )
+    report = run_main(["report", "--experiment", "pbt-tiny", "--out", "runs/pbt-report"], capsys)
     assert report.code == 0, report.err
-    page = (tmp_path / "rep" / "index.html").read_text()
+    page = (root / "pbt-report" / "index.html").read_text()
     for anchor in ("pbt_schedules", "pbt_lineage", "pbt_members"):
         assert f'<section id="{anchor}">' in page
-        assert anchor == "pbt_members" or (tmp_path / "rep" / f"{anchor}.png").stat().st_size > 0
+        assert anchor == "pbt_members" or (root / "pbt-report" / f"{anchor}.png").stat().st_size > 0
 
-    again = run_main(["sweep", str(spec), "--root", str(root)], capsys)
+    again = run_main(["sweep", str(REPO / "studies" / "specs" / "pbt-tiny.toml")], capsys)
     assert again.code == 0 and "every member is trained; nothing to run" in again.out
 
 

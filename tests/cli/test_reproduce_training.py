@@ -56,18 +56,19 @@ def _check_table(result_id: str, written: str, seeds: int) -> None:
 
 @pytest.fixture(scope="module")
 def table_4_4(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
-    """``lander reproduce 4.4 --scale smoke`` run once for the module: (--out, its stdout)."""
-    out = tmp_path_factory.mktemp("t44") / "reproduce"
+    """README's ``lander reproduce 4.4 --scale smoke``, as typed, in a new folder, once for
+    the module (the README's test leaves this line to this fixture): (its out, stdout)."""
     import contextlib
     import io
 
     from cli.main import main
 
+    workspace = tmp_path_factory.mktemp("t44")
     buffer = io.StringIO()
-    with contextlib.redirect_stdout(buffer):
-        code = main(["reproduce", "4.4", "--scale", "smoke", "--out", str(out)])
+    with contextlib.chdir(workspace), contextlib.redirect_stdout(buffer):
+        code = main(["reproduce", "4.4", "--scale", "smoke"])
     assert code == 0
-    return out, buffer.getvalue()
+    return workspace / "runs" / "reproduce", buffer.getvalue()
 
 
 SLOW = pytest.mark.slow  # the same runner as 4.4's; the default run keeps under 15 minutes
