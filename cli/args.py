@@ -65,6 +65,16 @@ def output_dir(text: str) -> Path:
     return _check_parents(text, path)
 
 
+def root_folder(text: str) -> Path:
+    """A folder of stores (``--root``): made if missing, never a file."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(
+            f"{text} exists and is not a folder; allowed: a folder (made if missing)"
+        )
+    return path
+
+
 def output_file(text: str) -> Path:
     """A file to write: it may exist as a file, never as a folder."""
     path = Path(text)
@@ -73,12 +83,24 @@ def output_file(text: str) -> Path:
     return _check_parents(text, path)
 
 
+def markdown_file(text: str) -> Path:
+    """A markdown file to write (``.md``): it may exist as a file, never as a folder."""
+    path = output_file(text)
+    if path.suffix.lower() != ".md":
+        raise argparse.ArgumentTypeError(
+            f"{text}: suffix {path.suffix or '(none)'!r} is not .md; allowed: a .md file"
+        )
+    return path
+
+
 __all__ = [
     "existing_file",
     "int_at_least",
+    "markdown_file",
     "nonnegative_int",
     "output_dir",
     "output_file",
     "port",
     "positive_int",
+    "root_folder",
 ]

@@ -15,7 +15,7 @@ from cli import options
 from cli.args import port
 from cli.serve import check_port_free, run_server
 from studies.stores import default_storage, mask_url, open_storage
-from studies.trials import load_stored_study
+from studies.trials import load_trial_study
 
 _STORAGE_ENV = "LANDER_DASHBOARD_STORAGE"
 """How the dashboard child gets its storage URL (not argv, where `ps` would show it)."""
@@ -34,7 +34,7 @@ def add_parser(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     url = args.storage or default_storage(args.root)
-    load_stored_study(args.study, url)  # refuses a missing storage or study, in one line
+    load_trial_study(args.study, url, "show")  # refuses a missing storage or study, in one line
     check_port_free(args.port)
     print(
         f"optuna-dashboard for study {args.study!r} on http://127.0.0.1:{args.port} "

@@ -15,6 +15,11 @@ from studies.errors import StudyError
 from studies.stores import default_storage
 
 _SUFFIXES = {".md": "md", ".csv": "csv", ".html": "html", ".htm": "html"}
+PRUNED_NOTE = (
+    "PRUNED rows: loss is the last value the pruner was told (the score of a partial curve, "
+    "or one seed's loss for wilcoxon), not a finished trial's score."
+)
+"""Below a table (markdown, HTML) that lists pruned trials (``--all``)."""
 """The table format an ``--out`` suffix stands for when ``--format`` is not given."""
 
 
@@ -50,8 +55,10 @@ def add_parser(sub: Any) -> None:
     e.set_defaults(func=run)
 
 
-def _html_page(frame: Any, title: str) -> str:
+def _html_page(frame: Any, title: str, note: str = "") -> str:
     table = frame.to_html(index=False, na_rep="", border=0, classes="trials")
+    if note:
+        table += f"\n<p>{html.escape(note)}</p>"
     style = (
         "body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
         "th,td{padding:.25em .6em;border-bottom:1px solid #ccc;text-align:right}"
@@ -90,12 +97,15 @@ def run(args: argparse.Namespace) -> int:
         raise StudyError(f"--plot: study {args.study!r} has no complete trials to plot yet")
     which = "trials" if args.all else "complete trials"
     title = f"Study {args.study}: {len(frame)} {which}"
+    pruned = bool(len(frame)) and bool((frame["state"] == "PRUNED").any())
     if fmt == "csv":
         text = frame.to_csv(index=False)
     elif fmt == "html":
-        text = _html_page(frame, title)
+        text = _html_page(frame, title, PRUNED_NOTE if pruned else "")
     else:
         text = frame.to_markdown(index=False) if len(frame) else f"({title})"
+        if pruned:
+            text += f"\n\n{PRUNED_NOTE}"
     if args.out is None:
         print(text)
     else:

@@ -53,17 +53,30 @@ class OneLineParser(argparse.ArgumentParser):
     eight lines a user has to read past. Subcommand parsers are of the same class.
     """
 
+    commands: dict[str, argparse.ArgumentParser] = {}
+    """The subcommands' parsers by name (set on ``lander``'s parser)."""
+
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
+    def parse_command(self, argv: Sequence[str] | None) -> argparse.Namespace:
+        """As ``parse_args``, but an unknown option is reported by its subcommand's parser
+        (``lander report: error: unrecognized arguments: --all``), not by ``lander``'s."""
+        parsed, extra = self.parse_known_args(argv)
+        if extra:
+            command = self.commands.get(getattr(parsed, "command", ""), self)
+            command.error(f"unrecognized arguments: {' '.join(extra)}")
+        return parsed
 
-def build_parser() -> argparse.ArgumentParser:
+
+def build_parser() -> OneLineParser:
     parser = OneLineParser(
         prog="lander", description="Sweeps and studies of RL agents for Mars powered descent."
     )
     sub = parser.add_subparsers(dest="command", required=True)
     for command in COMMANDS:
         command.add_parser(sub)
+    parser.commands = dict(sub.choices)
     return parser
 
 
@@ -96,7 +109,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     status 1 (``LANDER_TRACEBACK=1`` shows the traceback).
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_command(argv)
     try:
         return int(args.func(args))
     except USER_ERRORS as exc:

@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from cli.args import positive_int
+from cli.args import positive_int, root_folder
 from studies.errors import StudyError
 from studies.stores import open_tracking
 
@@ -30,7 +30,7 @@ def root(help: str | None = None) -> argparse.ArgumentParser:
     p = _parent()
     p.add_argument(
         "--root",
-        type=Path,
+        type=root_folder,
         default=DEFAULT_ROOT,
         help=help
         or "folder of the default stores ROOT/optuna.db and ROOT/mlflow.db (default: runs)",

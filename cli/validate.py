@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from cli import options
-from cli.args import int_at_least, nonnegative_int, output_file, positive_int
+from cli.args import int_at_least, markdown_file, nonnegative_int, positive_int
 from cli.sweep import Bars
 from lander.vocabulary import VALIDATION_TABLE_FILE
 from studies.stores import check_ray_address, default_storage, default_tracking_uri
@@ -83,7 +83,9 @@ def add_parser(sub: Any) -> None:
         help="the study's spec, for its [parallel] settings and demonstration file "
         "(default: the settings the study stored; checked against them)",
     )
-    p.add_argument("--out", type=output_file, default=None, help="also write the table here (.md)")
+    p.add_argument(
+        "--out", type=markdown_file, default=None, help="also write the table here (a .md file)"
+    )
     p.set_defaults(func=run)
 
 

@@ -92,7 +92,7 @@ def parse_grid_spec(data: dict[str, Any], source: str = "<spec>") -> GridSpec:
     try:
         spec = GridSpec.model_validate(data)
     except ValidationError as exc:
-        raise SpecError(format_validation_errors(source, exc)) from None
+        raise SpecError(format_validation_errors(source, exc, GridSpec)) from None
     from agents.config import PRESETS
 
     if spec.pretrain.preset not in PRESETS:

@@ -8,9 +8,11 @@ finished one (the upper end of the bootstrap interval over seeds) at step = epis
 reported at step = its index. ``none`` (the default) prunes nothing, as the thesis did.
 
 A pruner's own arguments sit beside ``type`` and ``report_every`` in the table; they are
-checked against the pruner's signature and values when the spec is read. Where a
-resource-based pruner is given no bounds, they are the spec's: ``min_resource`` =
-``report_every`` episodes and ``max_resource`` = ``episodes``.
+checked against the pruner's signature and values when the spec is read (resources
+within the trial's episodes, a reduction factor of at least 2, percentages in range).
+Where a resource-based pruner is given no bounds, they are the spec's: ``min_resource`` =
+``report_every`` episodes for both, and ``max_resource`` = ``episodes`` for ``hyperband``
+(``successive-halving`` takes no maximum).
 """
 
 from __future__ import annotations
@@ -58,18 +60,81 @@ def make_pruner(
         )
     for name, value in arguments.items():
         _check_type(kind, name, value)
+    missing = [n for n in _required(kind) if n not in arguments]
+    if missing:
+        needed = _range_text(kind, missing[0], episodes)
+        raise ValueError(f"pruner {kind!r} needs {missing[0]}; allowed: {needed}")
     args = dict(arguments)
     if kind == "hyperband":
         args.setdefault("min_resource", report_every)
         args.setdefault("max_resource", episodes)
     if kind == "successive-halving":
         args.setdefault("min_resource", report_every)
+    _check_ranges(kind, args, episodes)
     try:
         with warnings.catch_warnings():  # WilcoxonPruner is marked experimental in Optuna 4
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             return PRUNERS[kind](**args)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"pruner {kind!r}: {exc}") from None
+
+
+def _required(kind: str) -> list[str]:
+    """The arguments of a pruner that have no default (``percentile``'s ``percentile``)."""
+    parameters = inspect.signature(PRUNERS[kind]).parameters.values()
+    return [p.name for p in parameters if p.default is inspect.Parameter.empty]
+
+
+_AT_LEAST = {
+    "reduction_factor": 2,
+    "interval_steps": 1,
+    "n_min_trials": 1,
+    "n_startup_trials": 0,
+    "n_warmup_steps": 0,
+    "min_early_stopping_rate": 0,
+    "bootstrap_count": 0,
+    "n_startup_steps": 0,
+}
+"""The least value of each integer argument: below it Optuna either refuses it only when
+it first prunes (mid-sweep, with ZeroDivisionError for a reduction factor of 1) or never
+prunes."""
+_BETWEEN = {"percentile": (0.0, 100.0), "p_threshold": (0.0, 1.0)}
+
+
+def _range_text(kind: str, name: str, episodes: int, low_resource: int = 1) -> str:
+    if name in _AT_LEAST:
+        return f"an integer >= {_AT_LEAST[name]}"
+    if name in _BETWEEN:
+        low, high = _BETWEEN[name]
+        return f"a number in [{low:g}, {high:g}]"
+    if name in ("min_resource", "max_resource"):
+        annotation = str(inspect.signature(PRUNERS[kind]).parameters[name].annotation)
+        auto = ", or 'auto'" if "str" in annotation else ""
+        return f"an integer in [{low_resource}, {episodes}] (the episodes){auto}"
+    return "see Optuna's documentation of the pruner"
+
+
+def _check_ranges(kind: str, args: Mapping[str, Any], episodes: int) -> None:
+    """Refuse values a pruner cannot use, before the sweep starts: Optuna checks some only
+    when it first prunes, and a resource beyond the trial's episodes never prunes."""
+
+    def refuse(name: str, low_resource: int = 1) -> None:
+        allowed = _range_text(kind, name, episodes, low_resource)
+        raise ValueError(f"pruner {kind!r}: {name} = {args[name]!r}; allowed: {allowed}")
+
+    for name, least in _AT_LEAST.items():
+        if name in args and args[name] < least:
+            refuse(name)
+    for name, (bottom, top) in _BETWEEN.items():
+        if name in args and not bottom <= args[name] <= top:
+            refuse(name)
+    first = args.get("min_resource")
+    if isinstance(first, int) and not 1 <= first <= episodes:
+        refuse("min_resource")
+    last = args.get("max_resource")
+    floor = first if isinstance(first, int) else 1
+    if isinstance(last, int) and not floor <= last <= episodes:
+        refuse("max_resource", floor)
 
 
 def _check_type(kind: str, name: str, value: Any) -> None:

@@ -12,9 +12,9 @@ from __future__ import annotations
 import json
 import math
 import tomllib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, get_args, get_origin
 
 from pydantic import (
     BaseModel,
@@ -377,14 +377,48 @@ class StudySpec(_Model):
         return make_pruner(p.type, p.arguments, p.report_every, self.episodes)
 
 
-def format_validation_errors(path: str, exc: ValidationError) -> str:
+def _fields_at(model: type[BaseModel], loc: Sequence[Any]) -> list[str] | None:
+    """The field names of the table at ``loc`` in ``model`` (through nested models,
+    dicts, lists and optional ones), or None where that is not one model."""
+    current: Any = model
+    keyed = False  # the part after a dict field is its key
+    for part in loc:
+        if isinstance(part, int) or keyed:
+            keyed = False
+            continue
+        if not (isinstance(current, type) and issubclass(current, BaseModel)):
+            return None
+        field = current.model_fields.get(str(part))
+        if field is None:
+            return None
+        keyed = get_origin(field.annotation) is dict
+        current = _model_in(field.annotation)
+    if isinstance(current, type) and issubclass(current, BaseModel):
+        return sorted(current.model_fields)
+    return None
+
+
+def _model_in(annotation: Any) -> Any:
+    """The one model class an annotation holds (``X | None``, ``dict[str, X]``, ...)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    found = {m for a in get_args(annotation) if (m := _model_in(a)) is not None}
+    return found.pop() if len(found) == 1 else None
+
+
+def format_validation_errors(
+    path: str, exc: ValidationError, model: type[BaseModel] | None = None
+) -> str:
     """One line per error of a pydantic validation: ``PATH: FIELD: message``, or
     ``PATH: FIELD = VALUE is invalid; allowed: ...`` where pydantic names what it wanted."""
     parts = []
     for err in exc.errors():
         loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
         msg = str(err["msg"]).removeprefix("Value error, ")
-        if msg.startswith("Input should be ") and "input" in err:
+        known = None if model is None else _fields_at(model, err["loc"][:-1])
+        if err["type"] == "extra_forbidden" and known is not None:
+            parts.append(f"{path}: {loc}: unknown field; allowed: {known}")
+        elif msg.startswith("Input should be ") and "input" in err:
             allowed = msg.removeprefix("Input should be ")
             parts.append(f"{path}: {loc} = {err['input']!r} is invalid; allowed: {allowed}")
         else:
@@ -397,7 +431,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
     try:
         spec = StudySpec.model_validate(data)
     except ValidationError as exc:
-        raise SpecError(format_validation_errors(source, exc)) from None
+        raise SpecError(format_validation_errors(source, exc, StudySpec)) from None
     from agents.registry import all_presets, check_env_id, kind_of
 
     if spec.agent.preset not in all_presets():
@@ -471,6 +505,16 @@ def _check_pruner(spec: StudySpec, kind: AgentKind, source: str) -> None:
                 "allowed: set type"
             )
         return
+    if p.type == "wilcoxon" and "report_every" in p.model_fields_set:
+        raise SpecError(
+            f"{source}: pruner.report_every: not used by the wilcoxon pruner, which is told "
+            "each seed's loss as its wave finishes; allowed: leave it out"
+        )
+    if p.type != "wilcoxon" and p.report_every > spec.episodes:
+        raise SpecError(
+            f"{source}: pruner.report_every: {p.report_every} is more than the "
+            f"{spec.episodes} episodes of a trial; allowed: 1 to {spec.episodes}"
+        )
     try:
         spec.make_pruner()
     except ValueError as exc:
@@ -496,11 +540,6 @@ def _check_pruner(spec: StudySpec, kind: AgentKind, source: str) -> None:
         raise SpecError(
             f"{source}: pruner.report_every: 1 with loss = 'area' (the area under a curve "
             f"needs 2 episodes); allowed: 2 to {spec.episodes}"
-        )
-    if p.report_every > spec.episodes:
-        raise SpecError(
-            f"{source}: pruner.report_every: {p.report_every} is more than the "
-            f"{spec.episodes} episodes of a trial; allowed: 1 to {spec.episodes}"
         )
     if kind.checkpoints is None:
         raise SpecError(

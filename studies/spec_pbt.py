@@ -123,6 +123,13 @@ def check_pbt(spec: StudySpec, kind: AgentKind) -> str | None:
             f"agent.preset: {spec.agent.preset!r} is a {kind.name} preset; a 'pbt' study "
             "perturbs a DQN trainer mid-run; allowed: a DQN preset"
         )
+    if p.scheduler == "pb2":
+        for name in ("resample_probability", "perturbation_factors"):
+            if name in p.model_fields_set:
+                return (
+                    f"pbt.{name}: only for scheduler = 'pbt' (pb2's GP bandit chooses the "
+                    "new values); allowed: leave it out with pb2"
+                )
     for field, value, why in (
         ("n_trials", spec.n_trials, "its size is [pbt] population"),
         ("grid", spec.grid or None, "it perturbs [search_space]"),

@@ -39,6 +39,27 @@ def load_stored_study(study_name: str, storage: str) -> Any:
     return optuna.load_study(study_name=study_name, storage=store)
 
 
+def load_trial_study(study_name: str, storage: str, use: str) -> Any:
+    """:func:`load_stored_study` for a command that reads Optuna trials (``use``: what it
+    does with them, e.g. ``"export"``).
+
+    Raises:
+        StudyError: as :func:`load_stored_study`, and for a population (``kind = "pbt"``),
+            whose members are Tune trials recorded in MLflow: its Optuna study holds none.
+    """
+    from studies.kinds.optuna_study import FINGERPRINT_ATTR
+
+    study = load_stored_study(study_name, storage)
+    fingerprint = study.user_attrs.get(FINGERPRINT_ATTR)
+    if isinstance(fingerprint, dict) and fingerprint.get("kind") == "pbt":
+        raise StudyError(
+            f"study {study_name!r} is a population (kind = 'pbt'): its members are Tune "
+            f"trials recorded in MLflow, not Optuna trials to {use}; see them with "
+            f"`lander report --experiment {study_name}` or `lander ui`"
+        )
+    return study
+
+
 def trials_frame(study_name: str, storage: str, include_all: bool = False) -> tuple[Any, Any]:
     """The study and its trials as a DataFrame with readable columns (read-only).
 
@@ -53,7 +74,7 @@ def trials_frame(study_name: str, storage: str, include_all: bool = False) -> tu
     """
     import pandas as pd
 
-    study = load_stored_study(study_name, storage)
+    study = load_trial_study(study_name, storage, "export")
     trials = study.get_trials(deepcopy=False)
     if not include_all:
         trials = [t for t in trials if t.state.name == "COMPLETE"]
@@ -84,4 +105,4 @@ def trials_frame(study_name: str, storage: str, include_all: bool = False) -> tu
     return study, frame.dropna(axis="columns", how="all").reset_index(drop=True)
 
 
-__all__ = ["load_stored_study", "trials_frame"]
+__all__ = ["load_stored_study", "load_trial_study", "trials_frame"]

@@ -269,9 +269,9 @@ def plan_validation(
             nothing is written.
     """
     from studies.kinds.optuna_study import FINGERPRINT_ATTR
-    from studies.trials import load_stored_study
+    from studies.trials import load_trial_study
 
-    study = load_stored_study(study_name, storage)
+    study = load_trial_study(study_name, storage, "validate")
     trials = study.get_trials(deepcopy=False)
     complete = ranked_complete(trials)
     if not complete:

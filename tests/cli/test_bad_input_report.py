@@ -40,6 +40,10 @@ def busy_port():
 P = ["pareto", "--experiment", "grid", "--tracking-uri", "{uri}"]
 R = ["report", "--experiment", "grid", "--tracking-uri", "{uri}", "--out", "rep"]
 CASES = {
+    "report unknown option": (
+        ["report", "--experiment", "grid", "--tracking-uri", "{uri}", "--out", "rep", "--all"],
+        "lander report: error: unrecognized arguments: --all (see lander report --help)",
+    ),
     "pareto unknown experiment": (
         ["pareto", "--experiment", "nope", "--tracking-uri", "{uri}"],
         "available: ['Default', 'grid', 'pg']",

@@ -34,6 +34,7 @@ CASES: list[tuple[list[str], str]] = [
     (["sweep", TPE, "--storage", "foo://x"], "--storage 'foo://x': unknown scheme 'foo'"),
     (["sweep", TPE, "--storage", "postgresql://u:secret@127.0.0.1:9/db"], "127.0.0.1:9"),
     (["sweep", TPE, "--storage", "journal:"], "--storage"),
+    (["sweep", TPE, "--root", TPE], "exists and is not a folder; allowed: a folder"),
     (["sweep", TPE, "--ray-address", "127.0.0.1:9"], "--ray-address 127.0.0.1:9"),
     (["sweep", TPE, "--ray-address", "nohost"], "--ray-address"),
     (["sweep", GRID, "--ray-address", "127.0.0.1:9"], "--ray-address"),

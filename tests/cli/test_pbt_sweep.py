@@ -146,6 +146,13 @@ def test_the_readme_population_runs_exploits_and_is_reported(
     again = run_main(["sweep", str(REPO / "studies" / "specs" / "pbt-tiny.toml")], capsys)
     assert again.code == 0 and "every member is trained; nothing to run" in again.out
 
+    # Optuna-trial commands say what a population is instead of "0 complete trials"
+    for argv in (["export", "pbt-tiny"], ["validate", "pbt-tiny", "--top-k", "1", "--seeds", "9"]):
+        refused = run_main(argv, capsys)
+        assert refused.code == 2, refused.out
+        assert len(refused.error_lines) == 1, refused.err
+        assert "study 'pbt-tiny' is a population (kind = 'pbt')" in refused.err
+
 
 @pytest.mark.slow
 def test_a_killed_population_driver_resumes_with_tuner_restore(tmp_path):

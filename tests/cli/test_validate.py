@@ -137,6 +137,15 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(
             "11-10",
         ],
         "argument --top-k: 0 is not allowed": [STUDY, "--top-k", "0", "--seeds", "10-11"],
+        "argument --out: t.txt: suffix '.txt' is not .md; allowed: a .md file": [
+            STUDY,
+            "--top-k",
+            "1",
+            "--seeds",
+            "10-11",
+            "--out",
+            "t.txt",
+        ],
     }
     for expected, argv in cases.items():
         got = run_main(["validate", *argv, *root], capsys)

@@ -100,6 +100,10 @@ def test_pb2_refuses_a_categorical_entry_and_area_needs_two_episodes_an_interval
     data["pbt"]["scheduler"] = "pb2"
     with pytest.raises(SpecError, match="batch_size: scheduler = 'pb2' perturbs continuous"):
         parse_spec(data)
+    pb2 = _with("pbt/scheduler", "pb2")
+    pb2["pbt"]["resample_probability"] = 0.5  # a pbt-only setting pb2 would ignore
+    with pytest.raises(SpecError, match=r"pbt\.resample_probability: only for scheduler = 'pbt'"):
+        parse_spec(pb2)
     area = _with("pbt/interval_episodes", 1)
     area["loss"] = "area"
     with pytest.raises(SpecError, match="1 with episodes = 6 and loss = area; allowed: 2 to 5"):

@@ -3,6 +3,7 @@ pruner must prune (PRUNED trials, cancelled tasks, tagged runs, the same pruned 
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 from typing import Any
@@ -46,7 +47,38 @@ BASE: dict[str, Any] = {
         (
             {"type": "percentile", "report_every": 10, "percentile": 150.0},
             "reward-optimised",
-            "s.toml: pruner: pruner 'percentile': Percentile must be between 0 and 100",
+            "s.toml: pruner: pruner 'percentile': percentile = 150.0; allowed: a number in "
+            "[0, 100]",
+        ),
+        (
+            {"type": "percentile", "report_every": 10},
+            "reward-optimised",
+            "s.toml: pruner: pruner 'percentile' needs percentile; allowed: a number in [0, 100]",
+        ),
+        (
+            # Optuna would divide by zero at the first report, mid-sweep
+            {"type": "hyperband", "report_every": 10, "reduction_factor": 1},
+            "reward-optimised",
+            "s.toml: pruner: pruner 'hyperband': reduction_factor = 1; allowed: an integer >= 2",
+        ),
+        (
+            {"type": "hyperband", "report_every": 10, "min_resource": 0},
+            "reward-optimised",
+            "s.toml: pruner: pruner 'hyperband': min_resource = 0; allowed: an integer in "
+            "[1, 50] (the episodes)",
+        ),
+        (
+            # a rung beyond the episodes is never reached: a pruner that never prunes
+            {"type": "hyperband", "report_every": 10, "max_resource": 1000},
+            "reward-optimised",
+            "s.toml: pruner: pruner 'hyperband': max_resource = 1000; allowed: an integer in "
+            "[10, 50] (the episodes), or 'auto'",
+        ),
+        (
+            {"type": "successive-halving", "report_every": 10, "min_resource": 100},
+            "reward-optimised",
+            "s.toml: pruner: pruner 'successive-halving': min_resource = 100; allowed: an "
+            "integer in [1, 50] (the episodes), or 'auto'",
         ),
         (
             {"type": "hyperband", "report_every": 60},
@@ -112,6 +144,12 @@ def test_a_bad_pruner_is_one_line_naming_the_field(
             2,
             "s.toml: parallel.seed_waves: 2 with the 'median' pruner, which prunes on "
             "learning curves; allowed: 1 (or pruner type = 'wilcoxon')",
+        ),
+        (
+            {"type": "wilcoxon", "report_every": 5},
+            2,
+            "s.toml: pruner.report_every: not used by the wilcoxon pruner, which is told each "
+            "seed's loss as its wave finishes; allowed: leave it out",
         ),
     ],
 )
@@ -204,6 +242,10 @@ def test_a_sweep_prunes_cancels_and_tags_and_prunes_the_same_trials_again(
     before = tree_state(tmp_path / "a")
     exported = run_main(["export", "prune-tiny", "--root", str(tmp_path / "a")], capsys)
     assert exported.code == 0 and "PRUNED" not in exported.out and "COMPLETE" in exported.out
+    listed = run_main(["export", "prune-tiny", "--root", str(tmp_path / "a"), "--all"], capsys)
+    assert re.search(r"\|\s*PRUNED\s*\|", listed.out), listed.out
+    # a pruned trial's loss is another kind of number, and the table says so
+    assert listed.out.rstrip().endswith("not a finished trial's score.")
     assert tree_state(tmp_path / "a") == before
     # one trial in flight: the same spec and seeds prune the same trials at the same step
     _sweep(tmp_path / "b", capsys)

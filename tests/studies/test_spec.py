@@ -114,6 +114,26 @@ def test_bad_specs(change, match):
     assert "my.toml" in str(info.value)
 
 
+@pytest.mark.parametrize(
+    ("change", "says"),
+    [
+        ({"num_trials": 3}, "my.toml: num_trials: unknown field; allowed: ['agent', "),
+        (
+            {"search_space": {"lr": {"type": "float", "low": 1e-4, "high": 1e-2, "lw": 3}}},
+            "my.toml: search_space.lr.lw: unknown field; allowed: ['at_most', 'choices', 'high', ",
+        ),
+        (
+            {"parallel": {"workers": 2}},
+            "my.toml: parallel.workers: unknown field; allowed: ['checkpoint_every_steps', ",
+        ),
+    ],
+)
+def test_an_unknown_field_is_named_with_the_fields_allowed_there(change, says):
+    with pytest.raises(SpecError) as info:
+        parse_spec({**BASE, **change}, "my.toml")
+    assert str(info.value).startswith(says), str(info.value)
+
+
 def test_bad_files(tmp_path):
     with pytest.raises(SpecError, match="no such spec"):
         load_spec(tmp_path / "missing.toml")
