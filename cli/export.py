@@ -15,12 +15,12 @@ from studies.errors import StudyError
 from studies.stores import default_storage
 
 _SUFFIXES = {".md": "md", ".csv": "csv", ".html": "html", ".htm": "html"}
+"""The table format an ``--out`` suffix stands for when ``--format`` is not given."""
 PRUNED_NOTE = (
     "PRUNED rows: loss is the last value the pruner was told (the score of a partial curve, "
     "or one seed's loss for wilcoxon), not a finished trial's score."
 )
 """Below a table (markdown, HTML) that lists pruned trials (``--all``)."""
-"""The table format an ``--out`` suffix stands for when ``--format`` is not given."""
 
 
 def add_parser(sub: Any) -> None:

@@ -415,8 +415,10 @@ def format_validation_errors(
     for err in exc.errors():
         loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
         msg = str(err["msg"]).removeprefix("Value error, ")
-        known = None if model is None else _fields_at(model, err["loc"][:-1])
-        if err["type"] == "extra_forbidden" and known is not None:
+        known = None
+        if err["type"] == "extra_forbidden" and model is not None:
+            known = _fields_at(model, err["loc"][:-1])
+        if known is not None:
             parts.append(f"{path}: {loc}: unknown field; allowed: {known}")
         elif msg.startswith("Input should be ") and "input" in err:
             allowed = msg.removeprefix("Input should be ")
