@@ -240,7 +240,13 @@ def make_model(algorithm: str, config: Any, env_config: EnvConfig, seed: int) ->
         raise AgentConfigError(
             f"SB3 algorithm {algorithm!r} is unknown; allowed: {sorted(SB3_ALGORITHMS)}"
         )
-    return SB3_ALGORITHMS[algorithm](config, env_config, seed)
+    from stable_baselines3.common.logger import Logger
+
+    model = SB3_ALGORITHMS[algorithm](config, env_config, seed)
+    # Without a logger of its own, learn() makes an empty SB3-<time> folder in the
+    # system's temp folder on every call; ours writes nothing anywhere.
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def _vec_env(c: PPOConfig, env_config: EnvConfig, seed: int) -> Any:

@@ -1,11 +1,13 @@
 """PPO and SB3's DQN as first-class agents: lander train, determinism, bad input."""
 
+import tempfile
+
 import pandas as pd
 import pytest
 
 from agents.config import AgentConfigError
 from agents.registry import AGENTS, CONTINUOUS_ID, DISCRETE_ID, check_env_id, kind_of
-from agents.sb3_agents import PPOConfig, train_sb3
+from agents.sb3_agents import PPOConfig, SB3DQNConfig, train_sb3
 from cli.main import main
 from lander.config import make_config
 from studies.spec import SpecError, parse_spec
@@ -48,6 +50,17 @@ def test_ppo_is_deterministic_for_a_seed_and_uses_the_shared_curve_format():
         "truncated",
     }
     assert dqn_columns <= set(a.columns) and list(a["episode"]) == [1, 2, 3]
+
+
+@pytest.mark.parametrize("algorithm", ["ppo", "dqn"])
+def test_training_writes_nothing_to_the_temp_folder(algorithm, tmp_path, monkeypatch):
+    # SB3 makes an SB3-<time> folder under the temp folder for a model without a logger.
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    config = SMALL_PPO if algorithm == "ppo" else SB3DQNConfig(batch_size=16, hidden=(16, 16))
+    env = make_config("nominal")
+    train_sb3(algorithm, config, env, [0], 2)
+    assert list(tmp_path.glob("SB3-*")) == []
 
 
 @pytest.mark.parametrize("preset", ["ppo-default", "sb3-dqn"])
