@@ -117,12 +117,14 @@ def train_seed_batch(task: SeedTask) -> SeedTaskResult:
 
 @dataclass(frozen=True)
 class CurveReport:
-    """What a reporting seed task yields every ``report_every`` episodes (for pruning)."""
+    """What a reporting seed task yields every ``report_every`` episodes (for pruning, or
+    for the progress bar)."""
 
     episodes: int
     """Every seed of the task that has not diverged has finished this many episodes."""
     seed_losses: dict[int, float]
-    """Seed -> the study's loss on its learning curve up to ``episodes``."""
+    """Seed -> the study's loss on its learning curve up to ``episodes`` (empty in a
+    progress report)."""
     rows: list[dict[str, Any]] = field(default_factory=list)
     """The curve rows (seed, episode, return, ...) of the episodes after the previous
     report's count up to ``episodes``, so that the driver can record a cancelled task's
@@ -130,10 +132,12 @@ class CurveReport:
 
 
 def train_seed_batch_reporting(
-    task: SeedTask, report_every: int
+    task: SeedTask, report_every: int, curves: bool = True
 ) -> Generator[CurveReport, None, SeedTaskResult]:
     """:func:`train_seed_batch` that yields a :class:`CurveReport` every ``report_every``
-    episodes (a Ray streaming task: the driver prunes on them and may cancel it).
+    episodes (a Ray streaming task: the driver prunes on them and may cancel it, or only
+    shows how far training is). ``curves=False`` sends the episode counts alone, without
+    the losses so far and the curve rows a pruner needs.
 
     Needs an agent kind with a resumable trainer (it trains in short stretches). It logs
     nothing to MLflow until it has trained to the end: a cancel (run it paced, see
@@ -158,11 +162,12 @@ def train_seed_batch_reporting(
             live and milestone <= task.episodes and all(counts.get(s, 0) >= milestone for s in live)
         ):
             losses = {
-                s: seed_loss(returns[s][:milestone], task.loss, task.loss_last_n) for s in live
+                s: seed_loss(returns[s][:milestone], task.loss, task.loss_last_n)
+                for s in (live if curves else ())
             }
             rows = [
                 dict(r)
-                for r in trainer.rows
+                for r in (trainer.rows if curves else ())
                 if sent[int(r["seed"])] < int(r["episode"]) <= milestone
             ]
             sent = dict.fromkeys(task.seeds, milestone)

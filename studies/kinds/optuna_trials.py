@@ -38,7 +38,7 @@ from studies.engine.ray_runtime import DeviceUnit, check_gpus
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
 from studies.kinds.optuna_study import ask_new, counted, grid_done, load_study, tell
-from studies.kinds.seed_tasks import seed_tasks
+from studies.kinds.seed_tasks import seed_tasks, seed_unit, training_detail
 from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, open_trial_run
 from studies.losses import bootstrap_random_state, trial_loss
 from studies.population_task import PopulationTask, population_bounds, train_population
@@ -49,8 +49,6 @@ from studies.worker import (
     CurveReport,
     SeedTaskResult,
     record_partial,
-    train_seed_batch,
-    train_seed_batch_reporting,
 )
 
 if TYPE_CHECKING:
@@ -330,10 +328,9 @@ class OptunaKind(UnitKind):
         seeds: list[int],
     ) -> list[Unit]:
         """The seed tasks of one wave of a trial."""
-        spec, par = self.spec, self.spec.parallel
-        curves = spec.pruner.type in CURVE_PRUNERS
-        units = []
-        for task in seed_tasks(
+        spec = self.spec
+        every = spec.pruner.report_every if self._curves else None
+        tasks = seed_tasks(
             spec,
             self.ctx,
             self.experiment,
@@ -343,27 +340,29 @@ class OptunaKind(UnitKind):
             env=env.to_dict(),
             parent_run_id=run_id,
             run_params=run_params,
-        ):
-            if curves:
-                fn: Any = train_seed_batch_reporting
-                args: tuple[Any, ...] = (task, spec.pruner.report_every)
-            else:
-                fn, args = train_seed_batch, (task,)
-            units.append(Unit(fn, args, (trial.number,), par.threads_per_task, curves))
-        return units
+        )
+        return [seed_unit(t, (trial.number,), spec.parallel.threads_per_task, every) for t in tasks]
+
+    @property
+    def _curves(self) -> bool:
+        """Whether a pruner decides on the seed tasks' learning curves."""
+        return self.spec.pruner.type in CURVE_PRUNERS
 
     # ---------------------------------------------------------------- prune
 
     def on_report(self, unit: Unit, report: Any) -> bool:
         """A seed task's losses so far: once every task of the trial has reported an
         episode count, score the trial there as a finished one is scored, report it to
-        Optuna and prune it if the pruner says so (cancelling all its tasks)."""
+        Optuna and prune it if the pruner says so (cancelling all its tasks). Without a
+        curve pruner a report only moves the progress bar."""
         assert isinstance(report, CurveReport)
         (number,) = unit.trials
         job = self.jobs[number]
         index = next(i for i, u in enumerate(job.units) if u is unit)
-        job.rows.setdefault(index, []).extend(report.rows)
         job.reported[index] = report.episodes
+        if not self._curves:
+            return False
+        job.rows.setdefault(index, []).extend(report.rows)
         if job.pruned_at is not None:
             return report.episodes < self.spec.episodes
         at = job.reports.setdefault(report.episodes, {})
@@ -534,6 +533,7 @@ class OptunaKind(UnitKind):
             unit="trial",
             details={
                 "running": str(len(self.jobs)),
+                **training_detail(self.jobs, self.spec.episodes),
                 **({"pruned": str(self.pruned())} if self.spec.pruner.active else {}),
                 "best": "-" if best is None or best.value is None else f"{best.value:.3f}",
                 "seeds_per_s": f"{self.seeds_done / elapsed:.2f}",

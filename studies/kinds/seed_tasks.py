@@ -1,14 +1,34 @@
 """The seed tasks of one trial's configuration: what a TPE/grid trial and a validation
-both hand to :func:`studies.worker.train_seed_batch`, built in one place."""
+both hand to the worker (:func:`studies.worker.train_seed_batch`), built in one place, with the unit
+each runs as and how far their training is shown on the progress bar.
+
+A seed task of an agent whose trainer can stop and go on (DQN) runs as a streaming unit
+that reports every ``episodes // PROGRESS_REPORTS`` episodes even when nothing prunes, so
+that an hours-long trial's bar says how far it is (``training=41%``). Reporting trains in
+stretches of the resumable trainer, which continue bit for bit: the numbers are those of
+one uninterrupted run.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from collections.abc import Hashable, Mapping, Sequence
+from typing import Any, Protocol
 
+from agents.registry import kind_of
 from studies.engine.context import Context, Experiment
+from studies.kind import Unit
 from studies.spec import StudySpec
-from studies.worker import SeedTask, checkpoint_key
+from studies.worker import (
+    CurveReport,
+    SeedTask,
+    checkpoint_key,
+    train_seed_batch,
+    train_seed_batch_reporting,
+)
+
+#: How many progress reports a seed task sends over its training, at most.
+PROGRESS_REPORTS = 50
 
 
 def seed_tasks(
@@ -59,4 +79,52 @@ def seed_tasks(
     return tasks
 
 
-__all__ = ["seed_tasks"]
+def seed_unit(
+    task: SeedTask, trials: tuple[Hashable, ...], threads: float, prune_every: int | None = None
+) -> Unit:
+    """The unit that trains ``task``: streaming its learning curve every ``prune_every``
+    episodes to a pruner (paced, so that a cancel lands between two reports), else its
+    progress when the agent's trainer can stop and go on, else a plain task."""
+    if prune_every is not None:
+        return Unit(train_seed_batch_reporting, (task, prune_every), trials, threads, paced=True)
+    if kind_of(task.preset).checkpoints is None:
+        return Unit(train_seed_batch, (task,), trials, threads)
+    every = max(1, task.episodes // PROGRESS_REPORTS)
+    return Unit(train_seed_batch_reporting, (task, every, False), trials, threads)
+
+
+def reported_episodes(report: Any) -> int:
+    """The episode count a streaming seed unit's report says every seed has reached."""
+    assert isinstance(report, CurveReport)
+    return report.episodes
+
+
+class TrainingJob(Protocol):
+    """A trial or validation in flight, as :func:`training_detail` reads it."""
+
+    @property
+    def units(self) -> Sequence[Unit]: ...
+
+    @property
+    def reported(self) -> Mapping[int, int]:
+        """Unit index -> the episode count its last report reached."""
+        ...
+
+
+def training_detail(jobs: Mapping[int, TrainingJob], episodes: int) -> dict[str, str]:
+    """How far the jobs in flight have trained, for the bar: per job whose units report
+    (in the order of their numbers), the share of its seed units' ``episodes`` done, as
+    ``{"training": "41%,3%"}`` (empty when none reports)."""
+    live = [job for _, job in sorted(jobs.items()) if job.units and job.units[0].streaming]
+    shares = [sum(job.reported.values()) / (len(job.units) * episodes) for job in live]
+    return {"training": ",".join(f"{100 * share:.0f}%" for share in shares)} if live else {}
+
+
+__all__ = [
+    "PROGRESS_REPORTS",
+    "TrainingJob",
+    "reported_episodes",
+    "seed_tasks",
+    "seed_unit",
+    "training_detail",
+]

@@ -54,7 +54,7 @@ from lander.vocabulary import (
 )
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
-from studies.kinds.seed_tasks import seed_tasks
+from studies.kinds.seed_tasks import reported_episodes, seed_tasks, seed_unit, training_detail
 from studies.kinds.trial_runs import PARAMS_BATCH, close_interrupted_run
 from studies.validation import (
     ValidationPlan,
@@ -69,7 +69,7 @@ from studies.validation import (
     validation_row,
     validation_runs,
 )
-from studies.worker import SeedTaskResult, train_seed_batch
+from studies.worker import SeedTaskResult
 
 if TYPE_CHECKING:
     from studies.engine.context import Context
@@ -84,6 +84,8 @@ class ValidationJob:
     units: list[Unit]
     results: list[SeedTaskResult] = field(default_factory=list)
     error: str | None = None
+    reported: dict[int, int] = field(default_factory=dict)
+    """Unit index -> the last episode count it reported (the progress bar's)."""
 
 
 @dataclass(frozen=True)
@@ -185,8 +187,7 @@ class ValidationKind(UnitKind):
             test_episodes=plan.test_episodes,
         )
         threads = spec.parallel.threads_per_task
-        units = [Unit(train_seed_batch, (task,), (w.number,), threads) for task in tasks]
-        return ValidationJob(w, run_id, units)
+        return ValidationJob(w, run_id, [seed_unit(task, (w.number,), threads) for task in tasks])
 
     def _open_run(self, w: Winner) -> tuple[str, dict[str, str]]:
         plan, client = self.plan, self.ctx.client
@@ -283,12 +284,19 @@ class ValidationKind(UnitKind):
 
     # ------------------------------------------------------------- progress
 
+    def on_report(self, unit: Unit, report: Any) -> bool:
+        """A seed unit's progress: how many episodes its seeds have trained."""
+        (number,) = unit.trials
+        assert isinstance(number, int)
+        job = self.jobs[number]
+        index = next(i for i, u in enumerate(job.units) if u is unit)
+        job.reported[index] = reported_episodes(report)
+        return False
+
     def progress(self) -> Progress:
         elapsed = max(time.perf_counter() - (self.t0 or time.perf_counter()), 1e-9)
-        details = {
-            "running": str(len(self.jobs)),
-            "seeds_per_s": f"{self.seeds_done / elapsed:.2f}",
-        }
+        details = {"running": str(len(self.jobs)), **training_detail(self.jobs, self.plan.episodes)}
+        details["seeds_per_s"] = f"{self.seeds_done / elapsed:.2f}"
         if self.failed:
             details["failed"] = str(self.failed)
         return Progress(

@@ -220,6 +220,9 @@ def test_validate_records_scores_resumes_and_reruns(
     got = run_main([*argv, "--out", str(out_file)], capsys)
     assert got.code == 0, got.err
     assert re.search(r"validation: 100%\|.*\| 2/2 \[", got.err), got.err[-2000:]
+    # while a validation trains, the bar says how far (a first report: under 100%)
+    shares = [int(s) for s in re.findall(r"training=(\d+)%", got.err)]
+    assert any(0 < s < 100 for s in shares), got.err[-2000:]
     # Never counted as trials: Pareto/report runs, trial runs and the export are unchanged.
     assert sorted(r.info.run_id for r in counted_runs(client, eid)) == counted_before
     assert sorted(r.info.run_id for r in counted_trials(client, eid)) == trials_before

@@ -18,6 +18,7 @@ from optuna.trial import TrialState
 from cli.main import main
 from studies.engine import StudyDriver, SweepOptions, open_storage, run_sweep
 from studies.errors import StudyError
+from studies.kind import Progress
 from studies.spec import parse_spec
 
 TINY = {
@@ -53,7 +54,13 @@ def _children(client, experiment_id, parent):
 
 def test_tpe_sweep_end_to_end(tmp_path):
     spec = parse_spec(TINY)
-    summary = run_sweep(spec, SweepOptions(root=tmp_path))
+    shown: list[Progress] = []
+    summary = run_sweep(spec, SweepOptions(root=tmp_path), progress=shown.append)
+    # The bar says how far the trials in flight have trained (2 seed tasks x 3 episodes
+    # each: a first report is at most half of a trial), not only how many have ended.
+    training = [p.details["training"] for p in shown if "training" in p.details]
+    shares = {int(part.rstrip("%")) for text in training for part in text.split(",")}
+    assert any(0 < share < 100 for share in shares), training
     assert summary.finished == 3 and summary.best_value is not None
     study = optuna.load_study(study_name="tiny-tpe", storage=open_storage(summary.storage))
     trials = study.get_trials(states=(TrialState.COMPLETE,))
@@ -588,7 +595,8 @@ def test_a_trial_finished_by_someone_else_is_skipped_not_a_crash(tmp_path, capfd
         study_name="stolen", storage=open_storage(f"sqlite:///{tmp_path}/optuna.db")
     )
     other.tell(job.trial.number, state=TrialState.FAIL)
-    job.results = [ray.get(ref) for ref in job.refs]
+    # the units stream their progress: the last item of each is its result
+    job.results = [[ray.get(item) for item in ref][-1].value for ref in job.refs]
     assert driver._complete(job) is None
     assert (
         f"trial {job.trial.number} of study 'stolen' was finished elsewhere"

@@ -10,7 +10,7 @@ from mlflow.tracking import MlflowClient
 
 from agents.dqn import DQNTrainer
 from lander.config import make_config
-from studies.worker import SeedTask, checkpoint_key, train_seed_batch
+from studies.worker import SeedTask, checkpoint_key, train_seed_batch, train_seed_batch_reporting
 from tests.agents.test_dqn import SMALL
 
 AGENT = SMALL  # the small DQN of the agents' tests
@@ -84,3 +84,25 @@ def test_the_folder_is_named_after_the_work_not_the_trial(tmp_path: Path) -> Non
     assert checkpoint_key(a) != checkpoint_key(b)
     b.episodes, b.seeds = EPISODES, [0, 2]
     assert checkpoint_key(a) != checkpoint_key(b)
+
+
+def test_a_task_reporting_its_progress_trains_the_numbers_of_a_silent_one(
+    tmp_path: Path,
+) -> None:
+    """The progress reports of an unpruned study's seed tasks: one every episode here, each
+    the count every seed has reached, and the same seeds' losses as a task that reports
+    nothing (the trainer runs in stretches, which continue bit for bit)."""
+    silent = train_seed_batch(_task(tmp_path, "silent", checkpoints=False))
+    stream = train_seed_batch_reporting(_task(tmp_path, "reporting", False), 1, curves=False)
+    reports = []
+    while True:
+        try:
+            reports.append(next(stream))
+        except StopIteration as end:
+            result = end.value
+            break
+    assert [r.episodes for r in reports] == [1, 2, 3, 4]
+    # progress only: neither losses (the area loss needs 2 episodes) nor curve rows
+    assert all(r.seed_losses == {} and r.rows == [] for r in reports)
+    assert result.seed_losses == silent.seed_losses
+    assert result.env_steps == silent.env_steps
