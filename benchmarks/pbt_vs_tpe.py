@@ -60,9 +60,8 @@ from _common import (
     write_json,
 )
 
-from lander.vocabulary import EPISODE_PREFIX, RUN_SEED, TAG_KIND, TAG_VALIDATION
+from lander.vocabulary import EPISODE_PREFIX, RUN_SEED, SCHEDULE_FILE, TAG_KIND, TAG_VALIDATION
 from studies.kind import Progress
-from studies.pbt import SCHEDULE_FILE
 from studies.spec import StudySpec, parse_spec, read_toml
 
 BASE_SPEC = Path(__file__).resolve().parent.parent / "studies" / "specs" / "ch4-shaped-reward.toml"

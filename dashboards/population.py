@@ -1,6 +1,6 @@
 """The report's population sections: schedules and lineage of a PBT study's members.
 
-Read from the members' parent runs only (:mod:`studies.pbt` names what they hold): each
+Read from the members' parent runs only (:mod:`lander.vocabulary` names what they hold): each
 member's schedule artifact (the hyperparameters its final weights trained with, stretch by
 stretch, and which member trained each stretch), its lineage (artifact and tag), its loss,
 and its ``pbt_cloned_from`` history (every clone it made, at the episode count it made
@@ -24,8 +24,18 @@ from matplotlib.figure import Figure
 
 from dashboards.figures import save_png
 from dashboards.page import figure_section, link, run_url, section, table_html
-from lander.vocabulary import LOSS, PARAM_PREFIX, RUN_TRIAL, TAG_INTERRUPTED, TAG_KIND, TAG_TRIAL
-from studies.pbt import CLONED_FROM_METRIC, LINEAGE_FILE, SCHEDULE_FILE, TAG_LINEAGE
+from lander.vocabulary import (
+    CLONED_FROM_METRIC,
+    LINEAGE_FILE,
+    LOSS,
+    PARAM_PREFIX,
+    RUN_TRIAL,
+    SCHEDULE_FILE,
+    TAG_INTERRUPTED,
+    TAG_KIND,
+    TAG_LINEAGE,
+    TAG_TRIAL,
+)
 
 SCHEDULES = "pbt_schedules"
 LINEAGE = "pbt_lineage"

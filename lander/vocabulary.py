@@ -210,3 +210,30 @@ TUNING_PREFIX = "tuning_"
 #: A validation summary run's table, as markdown and as data (JSON).
 VALIDATION_TABLE_FILE = "validation_table.md"
 VALIDATION_ROWS_FILE = "validation_table.json"
+
+# ------------------------------------------ names of a population study's runs
+
+# A PBT member is recorded as a TPE trial is (a parent run of kind ``trial`` with
+# ``lander.trial = <member>``, a child run per seed), so every reader of trials reads
+# members too. What only a population has: the schedule a member's weights followed and
+# its lineage, as parent-run artifacts, metric histories and a tag.
+SCHEDULE_FILE = "pbt_schedule.json"
+"""A member's schedule: ``[{"from_episodes", "member", "params"}, ...]``."""
+LINEAGE_FILE = "pbt_lineage.json"
+"""A member's lineage: ``[{"at_episodes", "member", "donor", "generation"}, ...]``."""
+SCORES_FILE = "pbt_scores.json"
+"""A member's score at every interval: ``[{"episodes", "member", "score"}, ...]``."""
+SCHEDULE_PREFIX = "schedule."
+"""Metric histories of a member's parent run: ``schedule.<param>`` at step = the episode
+count from which the value trained."""
+SCORE_METRIC = "pbt_score"
+"""The member's score (the study loss on its curves so far) at step = episodes."""
+CLONED_FROM_METRIC = "pbt_cloned_from"
+"""Every clone of a member as it happens: the donor's index at step = the episode count
+(the lineage artifact keeps only the clones its final weights descend from)."""
+TAG_LINEAGE = "lander.pbt.lineage"
+"""A member's lineage in words: ``3 cloned 2 at 20; 1 cloned 3 at 40`` (``-``: none)."""
+TAG_SCHEDULER = "lander.pbt.scheduler"
+"""``pbt`` or ``pb2``."""
+TUNE_FOLDER = "tune"
+"""Ray Tune's own storage, under the study root: ``ROOT/tune/<study>``."""

@@ -25,12 +25,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from lander.vocabulary import LOSS, PARAM_PREFIX, TAG_FAIL_REASON, TAG_TRIAL
+from lander.vocabulary import (
+    LOSS,
+    PARAM_PREFIX,
+    TAG_FAIL_REASON,
+    TAG_LINEAGE,
+    TAG_TRIAL,
+    TUNE_FOLDER,
+)
 from studies.errors import StudyError
 from studies.kind import ExternalKind, ProgressFn
 from studies.kinds.optuna_study import load_study, sampler_seed
 from studies.kinds.pbt_runs import DONE, fail_member_run, member_runs, prepare_member_runs
-from studies.pbt import TAG_LINEAGE, TUNE_FOLDER
 from studies.pbt_space import TuneSpace
 from studies.spec import StudySpec
 from studies.stores import mask_url

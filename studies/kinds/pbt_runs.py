@@ -24,14 +24,21 @@ from typing import Any
 from mlflow.entities import Metric, Param
 
 from lander.vocabulary import (
+    LINEAGE_FILE,
     LOSS,
     PARAM_PREFIX,
     RUN_TRIAL,
+    SCHEDULE_FILE,
+    SCHEDULE_PREFIX,
+    SCORE_METRIC,
+    SCORES_FILE,
     SEED_LOSS_PREFIX,
     TAG_FAIL_REASON,
     TAG_INTERRUPTED,
     TAG_KIND,
+    TAG_LINEAGE,
     TAG_PARENT,
+    TAG_SCHEDULER,
     TAG_STATE,
     TAG_STUDY,
     TAG_TRIAL,
@@ -39,21 +46,18 @@ from lander.vocabulary import (
 )
 from studies.kinds.trial_runs import PARAMS_BATCH, close_interrupted_run
 from studies.losses import TrialLoss
-from studies.pbt import (
-    LINEAGE_FILE,
-    SCHEDULE_FILE,
-    SCHEDULE_PREFIX,
-    SCORE_METRIC,
-    SCORES_FILE,
-    TAG_LINEAGE,
-    TAG_SCHEDULER,
-    lineage_text,
-)
 from studies.pbt_member import MemberState
 from studies.spec import StudySpec
 
 DONE = ("FINISHED", "FAILED")
 """Statuses of a member's parent run that end it (a FAILED member is not rerun)."""
+
+
+def lineage_text(lineage: list[dict[str, int]]) -> str:
+    """A lineage as :data:`~lander.vocabulary.TAG_LINEAGE` holds it."""
+    if not lineage:
+        return "-"
+    return "; ".join(f"{c['member']} cloned {c['donor']} at {c['at_episodes']}" for c in lineage)
 
 
 def _search(client: Any, experiment_id: str, query: str) -> list[Any]:
@@ -215,6 +219,7 @@ __all__ = [
     "DONE",
     "close_member_run",
     "fail_member_run",
+    "lineage_text",
     "member_runs",
     "member_summary",
     "prepare_member_runs",

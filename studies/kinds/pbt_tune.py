@@ -41,12 +41,11 @@ from ray.tune.search.basic_variant import BasicVariantGenerator
 from agents.dqn import DQNTrainer
 from agents.registry import kind_of
 from lander.demo_file import load_demonstrations
-from lander.vocabulary import LOSS
+from lander.vocabulary import CLONED_FROM_METRIC, LOSS
 from studies.errors import StudyError
 from studies.kind import Progress, ProgressFn
 from studies.kinds.pbt_runs import DONE, close_member_run, fail_member_run, run_params
 from studies.losses import bootstrap_random_state, trial_loss
-from studies.pbt import CLONED_FROM_METRIC
 from studies.pbt_member import (
     MemberState,
     load_member,

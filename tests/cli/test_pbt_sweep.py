@@ -16,8 +16,14 @@ from pathlib import Path
 import pytest
 from mlflow.tracking import MlflowClient
 
-from lander.vocabulary import EPISODE_RETURN, TAG_PARENT
-from studies.pbt import CLONED_FROM_METRIC, LINEAGE_FILE, SCHEDULE_FILE, SCHEDULE_PREFIX
+from lander.vocabulary import (
+    CLONED_FROM_METRIC,
+    EPISODE_RETURN,
+    LINEAGE_FILE,
+    SCHEDULE_FILE,
+    SCHEDULE_PREFIX,
+    TAG_PARENT,
+)
 from tests.cli.helpers import run_main
 
 LANDER = Path(sys.executable).parent / "lander"
