@@ -54,18 +54,14 @@ def test_readme_grid_commands_run_and_refine(
     tmp_path: Path, request: pytest.FixtureRequest, capsys: pytest.CaptureFixture[str]
 ) -> None:
     root = tmp_path / "r"
-    # `lander sweep SPEC --root ROOT`, as typed, through the installed script.
-    done = subprocess.run(
-        [str(LANDER), "sweep", str(GRID), "--root", str(root)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=_env(),
-    )
-    assert done.returncode == 0, done.stderr[-2000:]
+    # `lander sweep SPEC --root ROOT`, in-process (tests/cli/test_readme.py runs the README's
+    # grid commands through the installed script).
+    request.getfixturevalue("local_ray")
+    done = run_main(["sweep", str(GRID), "--root", str(root)], capsys)
+    assert done.code == 0, done.err[-2000:]
     # Progress: pretraining episodes (2 runs x 2 episodes), then the 4 cells.
-    assert re.search(r"pretraining: 100%\|.*\| 4/4 \[", done.stderr), done.stderr[-2000:]
-    assert re.search(r"cells: 100%\|.*\| 4/4 \[", done.stderr), done.stderr[-2000:]
+    assert re.search(r"pretraining: 100%\|.*\| 4/4 \[", done.err), done.err[-2000:]
+    assert re.search(r"cells: 100%\|.*\| 4/4 \[", done.err), done.err[-2000:]
     client = MlflowClient(default_tracking_uri(root))
     exp = client.get_experiment_by_name("b-grid-tiny")
     assert exp is not None
@@ -73,15 +69,14 @@ def test_readme_grid_commands_run_and_refine(
     assert _cells(client, eid) == [(0, 0, 0), (0, 1, 0), (1, 0, 0), (1, 1, 0)]
     pretrain = client.search_runs([eid], "tags.`lander.kind` = 'pretrain'")
     assert sorted(r.data.tags["lander.pretrain"] for r in pretrain) == ["0", "1"]
-    out = done.stdout
+    out = done.out
     assert "grid 'b-grid-tiny': 4 cells finished (4 run now), 2 pretraining runs" in out
     assert f"lander pareto --experiment b-grid-tiny --root {root}" in out
     report = f"lander report --experiment b-grid-tiny --root {root} --out {root}/b-grid-tiny-report"
     assert report in out
     assert f"lander ui --root {root}" in out
 
-    # `lander sweep SPEC --refine 1,1 --extra-seeds 2 --root ROOT`, in-process.
-    request.getfixturevalue("local_ray")
+    # `lander sweep SPEC --refine 1,1 --extra-seeds 2 --root ROOT`.
     refined = run_main(
         ["sweep", str(GRID), "--refine", "1,1", "--extra-seeds", "2", "--root", str(root)], capsys
     )
@@ -189,12 +184,15 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_ui_serves_and_sigterm_stops_the_server_and_its_workers(tmp_path: Path) -> None:
+    """The README's `lander ui`, as typed but for a free port (5000 may be taken), in a
+    folder whose default store (runs/mlflow.db) holds an experiment."""
     from studies.stores import open_tracking
 
-    open_tracking(default_tracking_uri(tmp_path)).create_experiment("b-ui")
+    (tmp_path / "runs").mkdir()
+    open_tracking(default_tracking_uri(tmp_path / "runs")).create_experiment("b-ui")
     port = _free_port()
     proc = subprocess.Popen(
-        [str(LANDER), "ui", "--port", str(port), "--workers", "1", "--root", str(tmp_path)],
+        [str(LANDER), "ui", "--port", str(port)],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -213,7 +211,7 @@ def test_ui_serves_and_sigterm_stops_the_server_and_its_workers(tmp_path: Path) 
             target=lambda: seen.extend(iter(proc.stdout.readline, "")), daemon=True
         )
         reader.start()
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # a loaded machine starts 2 workers slowly
         while time.monotonic() < deadline and not any(s.startswith(ready) for s in seen):
             assert proc.poll() is None, seen
             time.sleep(0.2)
