@@ -77,6 +77,7 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
         by :func:`comparison_markdown` beside the thesis's table.
     """
     check_wired(result_id, context.scale)
+    continued = context.stores.is_dir() and any(context.stores.iterdir())
     started = time.perf_counter()
     result = RUNNERS[result_id](context)
     provenance = Provenance(
@@ -87,6 +88,7 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
         budget=result.budget,
         wall_time_s=time.perf_counter() - started,
         machine=machine_description(),
+        continued=continued,
     )
     if is_figure(result.table_id):
         if not isinstance(result, eqlm_timing.FigureReproduction):

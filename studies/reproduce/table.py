@@ -58,6 +58,9 @@ class Provenance:
     """What ran, e.g. ``33 initial conditions`` or ``8 seeds x 4000 episodes``."""
     wall_time_s: float
     machine: str
+    continued: bool = False
+    """The command found work stored by earlier commands and went on from it (so its wall
+    time is not the whole work's)."""
 
 
 def format_value(value: float) -> str:
@@ -230,7 +233,12 @@ def _provenance_lines(p: Provenance) -> list[str]:
         f"- commit: {p.commit}",
         f"- scale: {p.scale} ({p.budget})",
         f"- seeds: {p.seeds}",
-        f"- wall time: {p.wall_time_s:.1f} s",
+        f"- wall time: {p.wall_time_s:.1f} s"
+        + (
+            " (this command's; it continued work that earlier commands stored)"
+            if p.continued
+            else ""
+        ),
         f"- machine: {p.machine}",
     ]
 

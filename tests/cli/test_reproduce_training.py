@@ -133,6 +133,13 @@ def test_a_rerun_trains_nothing_and_gives_the_same_numbers(
         return text.split("\nProvenance:")[0]
 
     assert numbers(again) == numbers(first)
+    # the first run did the work, the rerun went on from its stores: its time is not the work's
+    (first_time,) = [line for line in first.splitlines() if line.startswith("- wall time:")]
+    (again_time,) = [line for line in again.splitlines() if line.startswith("- wall time:")]
+    assert "continued" not in first_time
+    assert again_time.endswith(
+        " s (this command's; it continued work that earlier commands stored)"
+    )
 
 
 def test_the_chosen_seed_follows_the_thesis_rule_not_the_test(
