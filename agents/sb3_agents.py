@@ -288,7 +288,6 @@ def train_sb3(
     env_config: EnvConfig,
     seeds: Sequence[int],
     n_episodes: int,
-    max_steps_per_episode: int | None = None,
 ) -> SB3Result:
     """Train one SB3 model of ``algorithm`` per seed for ``n_episodes`` episodes each."""
     rows: list[dict[str, Any]] = []
@@ -297,7 +296,7 @@ def train_sb3(
         torch.manual_seed(seed)
         model = make_model(algorithm, config, env_config, int(seed))
         recorder = EpisodeRecorder(int(seed), n_episodes)
-        budget = n_episodes * (max_steps_per_episode or env_config.max_steps)
+        budget = n_episodes * env_config.max_steps  # the callback stops at n_episodes
         model.learn(total_timesteps=budget, callback=episode_callback(recorder))
         rows.extend(recorder.rows[:n_episodes])
         models.append(model)
