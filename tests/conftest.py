@@ -35,7 +35,7 @@ def _migrated_mlflow_stores(tmp_path_factory: pytest.TempPathFactory) -> Any:
     """A new SQLite MLflow store in this process starts as a copy of one store that MLflow
     created and migrated at the start of the session, without its default experiment.
 
-    Creating a store runs MLflow's whole chain of schema migrations, about 3 s each time,
+    Creating a store runs MLflow's whole chain of schema migrations, 2-5 s each time here,
     and the suite makes dozens. The copy is MLflow's own schema, byte for byte; MLflow then
     opens it as it opens any store (its schema check, its default experiment under the
     new store's artifact root). Only files that do not exist yet are seeded, so stored
