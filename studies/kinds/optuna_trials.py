@@ -38,7 +38,7 @@ from studies.engine.ray_runtime import DeviceUnit, check_gpus
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
 from studies.kinds.optuna_study import ask_new, counted, grid_done, load_study, tell
-from studies.kinds.seed_tasks import seed_tasks, seed_unit, training_detail
+from studies.kinds.seed_tasks import mark_reported, seed_tasks, seed_unit, training_detail
 from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, open_trial_run
 from studies.losses import bootstrap_random_state, trial_loss
 from studies.population_task import PopulationTask, population_bounds, train_population
@@ -358,8 +358,7 @@ class OptunaKind(UnitKind):
         assert isinstance(report, CurveReport)
         (number,) = unit.trials
         job = self.jobs[number]
-        index = next(i for i, u in enumerate(job.units) if u is unit)
-        job.reported[index] = report.episodes
+        index = mark_reported(job, unit, report)
         if not self._curves:
             return False
         job.rows.setdefault(index, []).extend(report.rows)

@@ -93,22 +93,24 @@ def seed_unit(
     return Unit(train_seed_batch_reporting, (task, every, False), trials, threads)
 
 
-def reported_episodes(report: Any) -> int:
-    """The episode count a streaming seed unit's report says every seed has reached."""
-    assert isinstance(report, CurveReport)
-    return report.episodes
-
-
 class TrainingJob(Protocol):
-    """A trial or validation in flight, as :func:`training_detail` reads it."""
+    """A trial or validation in flight, as :func:`mark_reported` and
+    :func:`training_detail` read it."""
 
     @property
     def units(self) -> Sequence[Unit]: ...
 
-    @property
-    def reported(self) -> Mapping[int, int]:
-        """Unit index -> the episode count its last report reached."""
-        ...
+    reported: dict[int, int]
+    """Unit index -> the episode count its last report reached."""
+
+
+def mark_reported(job: TrainingJob, unit: Unit, report: Any) -> int:
+    """Note the episode count a streaming seed unit of ``job`` reported; return the
+    unit's index in ``job.units``."""
+    assert isinstance(report, CurveReport)
+    index = next(i for i, u in enumerate(job.units) if u is unit)
+    job.reported[index] = report.episodes
+    return index
 
 
 def training_detail(jobs: Mapping[int, TrainingJob], episodes: int) -> dict[str, str]:
@@ -123,7 +125,7 @@ def training_detail(jobs: Mapping[int, TrainingJob], episodes: int) -> dict[str,
 __all__ = [
     "PROGRESS_REPORTS",
     "TrainingJob",
-    "reported_episodes",
+    "mark_reported",
     "seed_tasks",
     "seed_unit",
     "training_detail",

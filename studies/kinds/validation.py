@@ -54,7 +54,7 @@ from lander.vocabulary import (
 )
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
-from studies.kinds.seed_tasks import reported_episodes, seed_tasks, seed_unit, training_detail
+from studies.kinds.seed_tasks import mark_reported, seed_tasks, seed_unit, training_detail
 from studies.kinds.trial_runs import PARAMS_BATCH, close_interrupted_run
 from studies.validation import (
     ValidationPlan,
@@ -288,9 +288,7 @@ class ValidationKind(UnitKind):
         """A seed unit's progress: how many episodes its seeds have trained."""
         (number,) = unit.trials
         assert isinstance(number, int)
-        job = self.jobs[number]
-        index = next(i for i, u in enumerate(job.units) if u is unit)
-        job.reported[index] = reported_episodes(report)
+        mark_reported(self.jobs[number], unit, report)
         return False
 
     def progress(self) -> Progress:
