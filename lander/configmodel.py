@@ -38,7 +38,24 @@ def require(ok: bool, name: str, value: Any, allowed: str) -> None:
     """A cross-field rule: ``ValueError`` naming ``name`` unless ``ok`` (inside a model
     validator, where it becomes the configuration's one-line error)."""
     if not ok:
-        raise ValueError(f"{name} = {value!r} is invalid; allowed: {allowed}")
+        raise ValueError(invalid_text(name, value, allowed))
+
+
+def invalid_text(name: str, value: Any, allowed: str, *, wrong_type: bool = False) -> str:
+    """The house phrasing of a refused value: ``NAME = VALUE is invalid; allowed: ...``."""
+    verb = "has the wrong type" if wrong_type else "is invalid"
+    return f"{name} = {value!r} {verb}; allowed: {allowed}"
+
+
+def wanted(error: Any) -> str | None:
+    """What a pydantic error says its field wanted, in words, or None where it names
+    nothing (a custom validator's message)."""
+    if error["type"] == "literal_error":
+        return str(error["ctx"]["expected"])
+    if error["type"] in _BY_ERROR:
+        return _BY_ERROR[error["type"]]
+    msg = str(error["msg"])
+    return msg.removeprefix("Input should be ") if msg.startswith("Input should be ") else None
 
 
 def as_tuple(value: Any) -> Any:
@@ -72,8 +89,12 @@ _TYPE_ERRORS = frozenset(
 # Fallback texts for fields declared without an Allowed.
 _BY_ERROR = {
     "float_type": "a number",
+    "float_parsing": "a number",
     "int_type": "an integer",
+    "int_parsing": "an integer",
+    "int_from_float": "an integer",
     "bool_type": "true or false",
+    "bool_parsing": "true or false",
     "string_type": "a string",
 }
 
@@ -125,8 +146,8 @@ def problem_line(cls: type[ConfigModel], exc: ValidationError, data: Mapping[str
     else:
         name = str(first["loc"][0])
         value = data.get(name, first.get("input"))
-        verb = "has the wrong type" if first["type"] in _TYPE_ERRORS else "is invalid"
-        text = f"{name} = {value!r} {verb}; allowed: {_allowed(cls, name, first)}"
+        wrong_type = first["type"] in _TYPE_ERRORS
+        text = invalid_text(name, value, _allowed(cls, name, first), wrong_type=wrong_type)
     # A union reports once per member: count fields, not errors.
     more = len({tuple(e["loc"][:1]) for e in errors}) - 1
     return text if more == 0 else f"{text} (and {more} more)"
@@ -136,9 +157,7 @@ def _allowed(cls: type[ConfigModel], name: str, error: Any) -> str:
     texts = [m.text for m in cls.model_fields[name].metadata if isinstance(m, Allowed)]
     if texts:
         return texts[-1]  # the outermost declaration wins
-    if error["type"] == "literal_error":
-        return str(error["ctx"]["expected"])
-    return _BY_ERROR.get(error["type"], str(error["msg"]).removeprefix("Input should be "))
+    return wanted(error) or str(error["msg"])
 
 
 # ------------------------------------------------------------- constrained types
@@ -173,6 +192,8 @@ __all__ = [
     "Positive",
     "as_float_tuple",
     "as_tuple",
+    "invalid_text",
     "problem_line",
     "require",
+    "wanted",
 ]

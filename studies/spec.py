@@ -28,6 +28,7 @@ from pydantic import (
 from agents.config import PRESET_ENVIRONMENTS, AgentConfigError, DQNConfig
 from agents.search_space import ParamSpec, check_space, extreme_points
 from lander.config import SCENARIOS, ConfigError, EnvConfig, make_config
+from lander.configmodel import invalid_text, wanted
 from studies.spec_pbt import PBTSpec, check_pbt
 
 if TYPE_CHECKING:
@@ -410,21 +411,21 @@ def format_validation_errors(
     path: str, exc: ValidationError, model: type[BaseModel] | None = None
 ) -> str:
     """One line per error of a pydantic validation: ``PATH: FIELD: message``, or
-    ``PATH: FIELD = VALUE is invalid; allowed: ...`` where pydantic names what it wanted."""
+    ``PATH: FIELD = VALUE is invalid; allowed: ...`` where pydantic names what it wanted
+    (phrased as every configuration's errors are, :mod:`lander.configmodel`)."""
     parts = []
     for err in exc.errors():
         loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
-        msg = str(err["msg"]).removeprefix("Value error, ")
         known = None
         if err["type"] == "extra_forbidden" and model is not None:
             known = _fields_at(model, err["loc"][:-1])
+        allowed = wanted(err)
         if known is not None:
             parts.append(f"{path}: {loc}: unknown field; allowed: {known}")
-        elif msg.startswith("Input should be ") and "input" in err:
-            allowed = msg.removeprefix("Input should be ")
-            parts.append(f"{path}: {loc} = {err['input']!r} is invalid; allowed: {allowed}")
+        elif allowed is not None and "input" in err:
+            parts.append(f"{path}: {invalid_text(loc, err['input'], allowed)}")
         else:
-            parts.append(f"{path}: {loc}: {msg}")
+            parts.append(f"{path}: {loc}: {str(err['msg']).removeprefix('Value error, ')}")
     return "\n".join(parts)
 
 
@@ -488,6 +489,8 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         try:
             spec.configs(params)
         except (ConfigError, ValueError) as exc:
+            if str(exc).startswith(f"{name} = "):  # the field itself refused the value
+                raise SpecError(f"{source}: {where}.{exc}") from None
             raise SpecError(f"{source}: {where}.{name}: the value {value!r}: {exc}") from None
     return spec
 

@@ -108,6 +108,11 @@ class PBTSpec(BaseModel):
         return [*out, episodes]
 
 
+def _perturbable(kind: AgentKind) -> bool:
+    """Whether a kind's trainer can be checkpointed and take new values mid-run (DQN)."""
+    return kind.checkpoints is not None and "lr" in kind.config_type.model_fields
+
+
 def check_pbt(spec: StudySpec, kind: AgentKind) -> str | None:
     """The first problem of a parsed spec's PBT settings as ``field: message`` (one line),
     or None. Checks a non-pbt spec only for a stray ``[pbt]`` table."""
@@ -118,10 +123,13 @@ def check_pbt(spec: StudySpec, kind: AgentKind) -> str | None:
         return None
     if p is None:
         return "pbt: a 'pbt' study needs a [pbt] table (population, interval_episodes, ...)"
-    if kind.checkpoints is None or "lr" not in kind.config_type.model_fields:
+    if not _perturbable(kind):
+        from agents.registry import all_presets, kind_of
+
+        dqn = sorted(p for p in all_presets() if _perturbable(kind_of(p)))
         return (
             f"agent.preset: {spec.agent.preset!r} is a {kind.name} preset; a 'pbt' study "
-            "perturbs a DQN trainer mid-run; allowed: a DQN preset"
+            f"perturbs a DQN trainer mid-run; allowed: {dqn}"
         )
     if p.scheduler == "pb2":
         for name in ("resample_probability", "perturbation_factors"):

@@ -36,6 +36,21 @@ def sampler_seed(spec_seed: int, n_trials_stored: int) -> int:
     return int(state[0])
 
 
+def changed_settings(stored: dict[str, Any], now: dict[str, Any], prefix: str = "") -> list[str]:
+    """The dotted names of the settings that differ between two fingerprints (a table's
+    own keys where both hold it as a table: ``pbt.population``, not ``pbt``)."""
+    out = []
+    for key in sorted(set(stored) | set(now)):
+        a, b = stored.get(key), now.get(key)
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += changed_settings(a, b, f"{prefix}{key}.")
+        else:
+            out.append(f"{prefix}{key}")
+    return out
+
+
 def make_sampler(spec: StudySpec, n_trials_stored: int = 0) -> optuna.samplers.BaseSampler:
     if spec.kind == "grid":
         return optuna.samplers.GridSampler(dict(spec.grid), seed=spec.sampler.seed)
@@ -95,7 +110,10 @@ def load_study(spec: StudySpec, storage: Any, storage_url: str) -> optuna.Study:
     stored = study.user_attrs.get(FINGERPRINT_ATTR)
     if isinstance(stored, dict):
         # A study stored by an older version lacks some keys: compare those it has.
-        diff = sorted(k for k in stored if k in fingerprint and stored[k] != fingerprint[k])
+        diff = changed_settings(
+            {k: v for k, v in stored.items() if k in fingerprint},
+            {k: fingerprint[k] for k in stored if k in fingerprint},
+        )
         if diff:
             raise StudyError(
                 f"study {spec.name!r} in {mask_url(storage_url)} was created with other "

@@ -15,8 +15,9 @@ Ray (local or ``--ray-address``), signals and progress, as for every study.
   fingerprint, so that a second driver and a changed spec are refused as for TPE.
 - A rerun of the same command after a killed or stopped driver restores the Tune
   experiment: finished members stay finished, the others go on from their last
-  checkpoints (a resumed population draws Tune's random choices afresh, as a resumed TPE
-  study does).
+  checkpoints, and the perturbations stay synchronous and draw what they would have
+  drawn (the same population makes the same moves, interrupted or not). A stopped driver closes the
+  unfinished members' parent runs as KILLED; the next start reopens them.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from lander.vocabulary import (
+    CLONED_FROM_METRIC,
     LOSS,
     PARAM_PREFIX,
     TAG_FAIL_REASON,
@@ -35,17 +37,20 @@ from lander.vocabulary import (
 )
 from studies.errors import StudyError
 from studies.kind import ExternalKind, ProgressFn
-from studies.kinds.optuna_study import load_study, sampler_seed
-from studies.kinds.pbt_runs import DONE, fail_member_run, member_runs, prepare_member_runs
+from studies.kinds.optuna_study import load_study
+from studies.kinds.pbt_runs import (
+    DONE,
+    fail_member_run,
+    member_runs,
+    pause_member_runs,
+    prepare_member_runs,
+)
 from studies.pbt_space import TuneSpace
 from studies.spec import StudySpec
 from studies.stores import mask_url
 
 if TYPE_CHECKING:
     from studies.engine.context import Context
-
-#: The Optuna study's user attribute counting the drivers that ran the population.
-RUNS_ATTR = "pbt_driver_runs"
 
 
 @dataclass
@@ -80,6 +85,7 @@ class PBTKind(ExternalKind):
         self.tracking_uri = spec.tracking_uri
         self.space = TuneSpace.of(spec.search_space, spec.pbt.scheduler)
         self.running = False
+        self.parent_runs: dict[int, str] = {}
 
     def check(self) -> None:
         spec = self.spec
@@ -116,6 +122,7 @@ class PBTKind(ExternalKind):
         left half recorded). After a stop: no member trains any more (the engine ends Ray
         next); returns how many members are unfinished, to go on at the next run."""
         if self.running:
+            pause_member_runs(self.ctx.client, self.parent_runs)
             return self.unfinished()
         self.parent_runs, restarted = prepare_member_runs(
             self.ctx.client, self.experiment.id, self.spec
@@ -123,11 +130,9 @@ class PBTKind(ExternalKind):
         return restarted
 
     def run(self, ctx: Context, progress: ProgressFn | None) -> None:
-        from studies.kinds.pbt_tune import MemberFailed, MemberPlan, make_tuner, quiet_tune
+        from studies.kinds.pbt_tune import MemberFailed, MemberPlan, Watch, make_tuner, quiet_tune
 
         assert self.study is not None
-        runs = int(self.study.user_attrs.get(RUNS_ATTR, 0))
-        self.study.set_user_attr(RUNS_ATTR, runs + 1)
         plan = MemberPlan(
             self.spec,
             self.space,
@@ -138,7 +143,8 @@ class PBTKind(ExternalKind):
         )
         self.running = True
         try:
-            with quiet_tune(self.spec.name, progress, sampler_seed(self.spec.sampler.seed, runs)):
+            watch = Watch(progress, self._clones())
+            with quiet_tune(self.spec.name, watch):
                 make_tuner(plan, self.tune_path).fit()
         except MemberFailed as failed:
             run = ctx.client.get_run(self.parent_runs[failed.member])
@@ -151,6 +157,14 @@ class PBTKind(ExternalKind):
             ) from None
         if self.unfinished():  # Tune stopped before the end: Ctrl-C (its own handler)
             raise KeyboardInterrupt
+
+    def _clones(self) -> set[tuple[int, int]]:
+        """The clones earlier drivers recorded, as ``(member, episodes)``."""
+        return {
+            (member, m.step)
+            for member, run_id in self.parent_runs.items()
+            for m in self.ctx.client.get_metric_history(run_id, CLONED_FROM_METRIC)
+        }
 
     def summary(self) -> PBTSummary:
         assert self.spec.pbt is not None
@@ -180,4 +194,4 @@ class PBTKind(ExternalKind):
         )
 
 
-__all__ = ["RUNS_ATTR", "PBTKind", "PBTSummary"]
+__all__ = ["PBTKind", "PBTSummary"]

@@ -51,6 +51,8 @@ from studies.spec import StudySpec
 
 DONE = ("FINISHED", "FAILED")
 """Statuses of a member's parent run that end it (a FAILED member is not rerun)."""
+PAUSED = "KILLED"
+"""The status of an unfinished member's parent run while its study is stopped."""
 
 
 def lineage_text(lineage: list[dict[str, int]]) -> str:
@@ -78,22 +80,34 @@ def member_runs(client: Any, experiment_id: str, spec: StudySpec) -> dict[int, A
 def prepare_member_runs(
     client: Any, experiment_id: str, spec: StudySpec
 ) -> tuple[dict[int, str], int]:
-    """The parent run of every member, made where missing, and how many a killed driver
-    left half recorded (closed as interrupted and made anew). Call it only while no member
-    trains."""
+    """The parent run of every member, made where missing or reopened where a stopped
+    driver closed it (:func:`pause_member_runs`), and how many a killed driver left half
+    recorded (closed as interrupted and made anew). Call it only while no member trains."""
     assert spec.pbt is not None
     runs = member_runs(client, experiment_id, spec)
     out: dict[int, str] = {}
     restarted = 0
     for member in range(spec.pbt.population):
         run = runs.get(member)
-        if run is not None and run.info.status == "RUNNING" and _dirty(client, experiment_id, run):
-            close_interrupted_run(client, experiment_id, run.info.run_id)
-            run, restarted = None, restarted + 1
+        if run is not None and run.info.status in (PAUSED, "RUNNING"):
+            if _dirty(client, experiment_id, run):
+                close_interrupted_run(client, experiment_id, run.info.run_id)
+                run, restarted = None, restarted + 1
+            elif run.info.status == PAUSED:
+                client.update_run(run.info.run_id, status="RUNNING")
         out[member] = (
             run.info.run_id if run is not None else _open(client, experiment_id, spec, member)
         )
     return out, restarted
+
+
+def pause_member_runs(client: Any, runs: dict[int, str]) -> None:
+    """After a stop (Ctrl-C, SIGTERM): close the parent runs of the members that had not
+    finished as :data:`PAUSED`, which the next start reopens; a killed driver cannot, and
+    leaves them running."""
+    for run_id in runs.values():
+        if client.get_run(run_id).info.status == "RUNNING":
+            client.set_terminated(run_id, PAUSED)
 
 
 def _dirty(client: Any, experiment_id: str, run: Any) -> bool:
@@ -130,7 +144,11 @@ def run_params(spec: StudySpec, params: dict[str, Any], agent: dict[str, Any]) -
         "pbt.scheduler": spec.pbt.scheduler,
         "pbt.population": spec.pbt.population,
         "pbt.interval_episodes": spec.pbt.interval_episodes,
+        "pbt.quantile": spec.pbt.quantile,
     }
+    if spec.pbt.scheduler == "pbt":
+        logged["pbt.resample_probability"] = spec.pbt.resample_probability
+        logged["pbt.perturbation_factors"] = list(spec.pbt.perturbation_factors)
     return {k: str(v)[:500] for k, v in logged.items()}
 
 
@@ -217,11 +235,13 @@ def member_summary(
 
 __all__ = [
     "DONE",
+    "PAUSED",
     "close_member_run",
     "fail_member_run",
     "lineage_text",
     "member_runs",
     "member_summary",
+    "pause_member_runs",
     "prepare_member_runs",
     "run_params",
 ]

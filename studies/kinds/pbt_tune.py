@@ -62,9 +62,21 @@ from studies.worker import SeedTask, record_seeds
 #: Tune's metric and time attribute in a member's reports.
 SCORE = "score"
 EPISODES = "episodes"
-#: The live progress function of each running study, by name: Tune pickles its callbacks
-#: into its experiment state, so a callback holds only the name and looks the function up.
-PROGRESS: dict[str, ProgressFn] = {}
+
+
+@dataclass
+class Watch:
+    """A running population's progress function and the clones made so far, as
+    ``(member, episodes)`` (those of earlier drivers included)."""
+
+    progress: ProgressFn | None
+    clones: set[tuple[int, int]]
+
+
+#: The live watch of each running study, by name: Tune pickles its callbacks into its
+#: experiment state (a restored one is the pickle of the first start), so a callback
+#: holds only the name and looks the watch up.
+WATCHES: dict[str, Watch] = {}
 
 
 @dataclass(frozen=True)
@@ -122,9 +134,10 @@ def _train(config: dict[str, Any], plan: MemberPlan, member: int, run_id: str) -
         donor = state.member
         state = take_over(trainer, state, member, spec.pbt.interval_episodes, agent, params)
         if donor != member:  # every clone, also those a later clone overwrites in the lineage
-            MlflowClient(plan.tracking_uri).log_metric(
-                run_id, CLONED_FROM_METRIC, donor, step=state.episodes
-            )
+            client = MlflowClient(plan.tracking_uri)
+            history = client.get_metric_history(run_id, CLONED_FROM_METRIC)
+            if all(m.step != state.episodes for m in history):  # not a restart of the clone
+                client.log_metric(run_id, CLONED_FROM_METRIC, donor, step=state.episodes)
             cloned = {"cloned_from": donor, "cloned_at": state.episodes}
     started = int(time.time() * 1000)
     t0 = time.perf_counter()
@@ -224,7 +237,6 @@ class PopulationCallback(tune.Callback):
     def __init__(self, study: str, population: int, episodes: int) -> None:
         self.study, self.population, self.episodes = study, population, episodes
         self.failed: int | None = None
-        self.clones: set[tuple[str, int]] = set()
 
     def on_trial_error(self, iteration: int, trials: list[Any], trial: Any, **info: Any) -> None:
         self.failed = member_index(trial.trial_id)
@@ -237,16 +249,17 @@ class PopulationCallback(tune.Callback):
     def on_trial_result(
         self, iteration: int, trials: list[Any], trial: Any, result: dict[str, Any], **info: Any
     ) -> None:
-        if "cloned_at" in result:
-            self.clones.add((trial.trial_id, int(result["cloned_at"])))
+        watch = WATCHES.get(self.study)
+        if watch is not None and "cloned_at" in result:
+            watch.clones.add((member_index(trial.trial_id), int(result["cloned_at"])))
         self.show(trials)
 
     def on_trial_complete(self, iteration: int, trials: list[Any], trial: Any, **info: Any) -> None:
         self.show(trials)
 
     def show(self, trials: list[Any]) -> None:
-        progress = PROGRESS.get(self.study)
-        if progress is None:
+        watch = WATCHES.get(self.study)
+        if watch is None or watch.progress is None:
             return
         results = [t.last_result or {} for t in trials]
         done = sum(min(int(r.get(EPISODES, 0)), self.episodes) for r in results)
@@ -254,7 +267,7 @@ class PopulationCallback(tune.Callback):
         # now, which can be worse than an earlier leader's (not a best so far).
         scores = [float(r[SCORE]) for r in results if SCORE in r]
         leading = min(scores, default=float("inf"))
-        progress(
+        watch.progress(
             Progress(
                 "population",
                 done,
@@ -262,20 +275,69 @@ class PopulationCallback(tune.Callback):
                 unit="episode",
                 details={
                     "running": str(sum(t.status == "RUNNING" for t in trials)),
-                    "clones": str(len(self.clones)),
+                    "clones": str(len(watch.clones)),
                     "leading": "-" if leading == float("inf") else f"{leading:.3f}",
                 },
             )
         )
 
 
-class _KeepsGoing:
-    """Synchronous PBT that never waits for ever: Tune's chooses only members behind the
-    next synchronisation point, and after ``Tuner.restore`` (a fresh scheduler, members at
-    different intervals) a clone can carry the last member behind it up to that point,
-    leaving every member paused and none to run. Then the member furthest behind runs on."""
+class _Resumable:
+    """Synchronous PBT that is deterministic and stays synchronous across ``Tuner.restore``.
+
+    - Every perturbation draws from streams seeded by the spec's sampler seed and the
+      synchronisation point, so the same population makes the same moves, also when a
+      killed driver's rerun redoes one.
+    - Tune pickles its scheduler when the experiment starts and keeps none of its state:
+      a restored scheduler would know nothing of where the members stand, perturb at
+      whatever episode each reports first, and start every member at once. Here each
+      restored member's state is taken from its last report (the episode of its last
+      checkpoint). The members of a stopped synchronous population stand at one
+      synchronisation point, or some at it and the rest one interval behind; the next
+      point is the lowest member's plus one interval, and the members already there are
+      held paused until the rest arrive.
+    - It never waits for ever: should every member stand paused with none chosen to run,
+      the member furthest behind runs on.
+    """
+
+    _restored = False
+
+    def __init__(self, *args: Any, seed: int, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._seed = seed
+
+    def on_trial_add(self, tune_controller: Any, trial: Any) -> None:
+        super().on_trial_add(tune_controller, trial)  # type: ignore[misc]
+        result = trial.last_result or {}
+        if EPISODES in result and SCORE in result:
+            state = self._trial_state[trial]  # type: ignore[attr-defined]
+            self._save_trial_state(state, result[EPISODES], result, trial)  # type: ignore[attr-defined]
+            state.last_perturbation_time = result[EPISODES]
+            self._restored = True
+
+    def _synchronise(self, tune_controller: Any) -> None:
+        """After a restore: the next synchronisation point, and the members at it held."""
+        self._restored = False
+        live = tune_controller.get_live_trials()
+        times = {t: self._trial_state[t].last_train_time for t in live}  # type: ignore[attr-defined]
+        if not times:
+            return
+        point = min(times.values()) + self._perturbation_interval  # type: ignore[attr-defined]
+        self._next_perturbation_sync = point
+        for trial, at in times.items():
+            if at >= point and trial.status == Trial.PENDING:
+                tune_controller._set_trial_status(trial, Trial.PAUSED)
+
+    def _quantiles(self) -> Any:
+        # Called once per synchronous perturbation, before its draws.
+        point = int(self._next_perturbation_sync)
+        random.seed(f"lander-pbt:{self._seed}:{point}")
+        np.random.seed(np.random.SeedSequence([self._seed, point]).generate_state(1)[0])  # noqa: NPY002
+        return super()._quantiles()  # type: ignore[misc]
 
     def choose_trial_to_run(self, tune_controller: Any) -> Any:
+        if self._restored:
+            self._synchronise(tune_controller)
         chosen = super().choose_trial_to_run(tune_controller)  # type: ignore[misc]
         if chosen is not None:
             return chosen
@@ -286,12 +348,12 @@ class _KeepsGoing:
         return min(waiting, key=lambda t: (t.last_result or {}).get(EPISODES, 0), default=None)
 
 
-class SynchronousPBT(_KeepsGoing, PopulationBasedTraining):
-    """Tune's synchronous PBT (see :class:`_KeepsGoing`)."""
+class SynchronousPBT(_Resumable, PopulationBasedTraining):
+    """Tune's synchronous PBT (see :class:`_Resumable`)."""
 
 
-class SynchronousPB2(_KeepsGoing, PB2):
-    """Tune's synchronous PB2 (see :class:`_KeepsGoing`)."""
+class SynchronousPB2(_Resumable, PB2):
+    """Tune's synchronous PB2 (see :class:`_Resumable`)."""
 
 
 def make_tuner(plan: MemberPlan, path: Path) -> tune.Tuner:
@@ -314,6 +376,7 @@ def make_tuner(plan: MemberPlan, path: Path) -> tune.Tuner:
         "quantile_fraction": p.quantile,
         "synch": True,
         "custom_explore_fn": plan.space.clip,
+        "seed": spec.sampler.seed,
     }
     if p.scheduler == "pb2":
         scheduler: Any = SynchronousPB2(hyperparam_bounds=plan.space.mutations(), **common)
@@ -347,10 +410,10 @@ def make_tuner(plan: MemberPlan, path: Path) -> tune.Tuner:
 
 
 @contextlib.contextmanager
-def quiet_tune(study: str, progress: ProgressFn | None, seed: int) -> Iterator[None]:
+def quiet_tune(study: str, watch: Watch) -> Iterator[None]:
     """While Tune runs: its console output and PB2's fit warnings off (our progress bar
-    on), and the global random streams its schedulers draw from seeded (all restored
-    after)."""
+    on, through ``watch``), and the global random streams, which the scheduler reseeds at
+    every perturbation (:class:`_Resumable`), kept as they were (all restored after)."""
     # Tune's old console output (off at verbose = 0), and Ray's print of the errors of the
     # members still running when a failed member stops the driver (the kind says why).
     quiet = {"RAY_AIR_NEW_OUTPUT": "0", "RAY_IGNORE_UNHANDLED_ERRORS": "1"}
@@ -360,19 +423,14 @@ def quiet_tune(study: str, progress: ProgressFn | None, seed: int) -> Iterator[N
     levels = [lg.level for lg in loggers]
     for lg in loggers:  # a member's failure is told by the kind, in one line
         lg.setLevel(logging.CRITICAL)
-    # Tune's PBT draws from the global streams (``random``, and numpy's legacy one for
-    # resampled values): seeded, so that the same population makes the same moves.
     py_state, np_state = random.getstate(), np.random.get_state()  # noqa: NPY002
-    random.seed(seed)
-    np.random.seed(seed % 2**32)  # noqa: NPY002
-    if progress is not None:
-        PROGRESS[study] = progress
+    WATCHES[study] = watch
     try:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", module="sklearn")  # PB2's GP fits, each interval
             yield
     finally:
-        PROGRESS.pop(study, None)
+        WATCHES.pop(study, None)
         random.setstate(py_state)
         np.random.set_state(np_state)  # noqa: NPY002
         for lg, level in zip(loggers, levels, strict=True):
@@ -386,13 +444,14 @@ def quiet_tune(study: str, progress: ProgressFn | None, seed: int) -> Iterator[N
 
 __all__ = [
     "EPISODES",
-    "PROGRESS",
     "SCORE",
+    "WATCHES",
     "MemberFailed",
     "MemberPlan",
     "PopulationCallback",
     "SynchronousPB2",
     "SynchronousPBT",
+    "Watch",
     "make_tuner",
     "member_index",
     "quiet_tune",

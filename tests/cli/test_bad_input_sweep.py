@@ -45,8 +45,14 @@ CASES: list[tuple[list[str], str]] = [
     (["sweep", "nope.toml"], "nope.toml: no such spec file"),
     (["sweep", UNKNOWN_FIELD], "b-unknown-field.toml: bogus_field"),
     # every value a trial can draw is checked before a study exists, not only the first
-    (["sweep", str(SPECS / "b-tpe-bad-high.toml")], "search_space.gamma: the value 1.5: gamma"),
-    (["sweep", str(SPECS / "b-grid-kind-bad-value.toml")], "grid.gamma: the value 1.5: gamma"),
+    (
+        ["sweep", str(SPECS / "b-tpe-bad-high.toml")],
+        "search_space.gamma = 1.5 is invalid; allowed: a number in [0, 1]",
+    ),
+    (
+        ["sweep", str(SPECS / "b-grid-kind-bad-value.toml")],
+        "grid.gamma = 1.5 is invalid; allowed: a number in [0, 1]",
+    ),
     (["sweep", str(SPECS / "b-grid-bad-override.toml")], "pretrain.overrides: lr = -1.0"),
     (["sweep", str(SPECS / "b-grid-bad-env.toml")], "pretrain.env_overrides: observation"),
     # grid-only options
@@ -138,3 +144,13 @@ def test_export_of_an_unknown_study_lists_the_studies(
     optuna.create_study(study_name="beta", storage=url)
     line = _check(["export", "nope"], "study 'nope' is not in", tmp_path, capsys)
     assert line.endswith("studies there: alpha, beta")
+
+
+def test_a_bad_ray_address_from_the_environment_is_named_as_such(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    spec = str(SPECS / "b-tpe-tiny.toml")
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")
+    line = _check(["sweep", spec], "RAY_ADDRESS 127.0.0.1:1 cannot be reached", tmp_path, capsys)
+    assert "--ray-address" not in line

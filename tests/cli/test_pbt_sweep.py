@@ -87,7 +87,7 @@ def test_the_readme_population_runs_exploits_and_is_reported(
 ):
     """README's two PBT lines as typed, in a new folder (the README's test leaves them to
     this one): ``lander sweep studies/specs/pbt-tiny.toml``, by the bundled spec's path, and
-    ``lander report --experiment pbt-tiny --out runs/pbt-report``."""
+    ``lander report --experiment pbt-tiny --out runs/pbt-tiny-report``."""
     monkeypatch.chdir(tmp_path)
     outcome = run_main(["sweep", str(REPO / "studies" / "specs" / "pbt-tiny.toml")], capsys)
     assert outcome.code == 0, outcome.err
@@ -142,12 +142,17 @@ def test_the_readme_population_runs_exploits_and_is_reported(
         assert client.get_metric_history(r.info.run_id, f"{SCHEDULE_PREFIX}lr")
         assert len(client.search_runs([eid], f"tags.`{TAG_PARENT}` = '{r.info.run_id}'")) == 2
 
-    report = run_main(["report", "--experiment", "pbt-tiny", "--out", "runs/pbt-report"], capsys)
+    report = run_main(
+        ["report", "--experiment", "pbt-tiny", "--out", "runs/pbt-tiny-report"], capsys
+    )
     assert report.code == 0, report.err
-    page = (root / "pbt-report" / "index.html").read_text()
+    page = (root / "pbt-tiny-report" / "index.html").read_text()
     for anchor in ("pbt_schedules", "pbt_lineage", "pbt_members"):
         assert f'<section id="{anchor}">' in page
-        assert anchor == "pbt_members" or (root / "pbt-report" / f"{anchor}.png").stat().st_size > 0
+        assert (
+            anchor == "pbt_members"
+            or (root / "pbt-tiny-report" / f"{anchor}.png").stat().st_size > 0
+        )
 
     again = run_main(["sweep", str(REPO / "studies" / "specs" / "pbt-tiny.toml")], capsys)
     assert again.code == 0 and "every member is trained; nothing to run" in again.out
@@ -160,42 +165,89 @@ def test_the_readme_population_runs_exploits_and_is_reported(
         assert "study 'pbt-tiny' is a population (kind = 'pbt')" in refused.err
 
 
-@pytest.mark.slow
-def test_a_killed_population_driver_resumes_with_tuner_restore(tmp_path):
-    spec = tmp_path / "pbt-kill.toml"
-    spec.write_text(TINY.format(name="pbt-kill", episodes=8))
-    root = tmp_path / "runs"
-    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local Ray
-    command = [str(LANDER), "sweep", str(spec), "--root", str(root)]
+def _outcome(root: Path, study: str) -> dict[int, tuple]:
+    """What each member ended as: lineage, schedule, clones, seed curves and loss."""
+    client = MlflowClient(f"sqlite:///{root}/mlflow.db")
+    members = [r for r in _members(root, study) if r.data.tags.get("lander.interrupted") != "true"]
+    out = {}
+    for r in members:
+        rid, eid = r.info.run_id, r.info.experiment_id
+        clones = sorted(
+            (m.step, m.value) for m in client.get_metric_history(rid, CLONED_FROM_METRIC)
+        )
+        out[int(r.data.tags["lander.trial"])] = (
+            r.info.status,
+            r.data.tags.get("lander.pbt.lineage"),
+            _artifact(client, rid, SCHEDULE_FILE),
+            clones,
+            _returns(client, rid, eid),
+            r.data.metrics.get("loss"),
+        )
+    return out
+
+
+def _stop_when_apart(command: list[str], env: dict[str, str], tune: Path, sig: int) -> str:
+    """Start a sweep and send ``sig`` to its driver when its members stand at different
+    checkpoints (one interval apart), the state a restored scheduler must make synchronous
+    again; returns the driver's stderr."""
     proc = subprocess.Popen(
         command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
     )
-    tune = root / "tune" / "pbt-kill"
     try:
         deadline = time.time() + 600
         while time.time() < deadline and proc.poll() is None:
-            if len(list(tune.glob("train_member_*/checkpoint_*"))) >= 2:
+            counts = [len(list(t.glob("checkpoint_*"))) for t in tune.glob("train_member_*")]
+            if len(counts) == 3 and min(counts) >= 1 and max(counts) > min(counts):
                 break
-            time.sleep(0.5)
+            time.sleep(0.05)
         assert proc.poll() is None, proc.communicate()[1][-3000:]
-        trials = sorted(p.name for p in tune.glob("train_member_*"))
-        proc.send_signal(signal.SIGKILL)  # the driver only: no clean-up of its own
-        proc.wait(timeout=60)
+        proc.send_signal(sig)
+        return proc.communicate(timeout=120)[1]
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert [r.info.status for r in _members(root, "pbt-kill")] == ["RUNNING", "RUNNING"]
+
+
+@pytest.mark.slow
+def test_a_stopped_and_a_killed_population_resume_to_the_uninterrupted_end(tmp_path):
+    """Ctrl-C, then a killed driver, each while the members stand one interval apart; each
+    rerun restores the Tune experiment, and the population ends exactly as the same spec
+    run without a stop: the same clones at the same episodes, the same schedules, curves
+    and losses (perturbations synchronous after a restore, and drawn as they would have
+    been)."""
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local Ray
+    root = tmp_path / "runs"
+    base = (
+        TINY.replace("population = 2", "population = 3").replace(
+            "quantile = 0.5", "quantile = 0.25"
+        )
+        + "\n[parallel]\nthreads_per_task = 1\n"
+    )
+    commands = {}
+    for name in ("pbt-whole", "pbt-stopped"):
+        spec = tmp_path / f"{name}.toml"
+        spec.write_text(base.format(name=name, episodes=10))
+        commands[name] = [str(LANDER), "sweep", str(spec), "--root", str(root)]
+    whole = subprocess.run(commands["pbt-whole"], capture_output=True, text=True, env=env)
+    assert whole.returncode == 0, whole.stderr[-3000:]
+    reference = _outcome(root, "pbt-whole")
+    assert sum(len(o[3]) for o in reference.values()) == 4  # one clone at each of 2, 4, 6, 8
+
+    command, tune = commands["pbt-stopped"], root / "tune" / "pbt-stopped"
+    err = _stop_when_apart(command, env, tune, signal.SIGINT)
+    assert "run the same command to resume" in err, err[-3000:]
+    # a stopped driver closes its unfinished members' runs; the rerun reopens them
+    statuses = {r.info.status for r in _members(root, "pbt-stopped")}
+    assert "KILLED" in statuses and statuses <= {"KILLED", "FINISHED"}, statuses
+    trials = sorted(p.name for p in tune.glob("train_member_*"))
+    _stop_when_apart(command, env, tune, signal.SIGKILL)  # the driver only: no clean-up
     again = subprocess.run(command, capture_output=True, text=True, env=env, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
-    assert "population 'pbt-kill': 2 of 2 members" in again.stdout
-    # Tune restored the same trials (no new population), and every member trained to the end
+    assert "population 'pbt-stopped': 3 of 3 members" in again.stdout
+    # Tune restored the same trials (no new population), and every member ended as in the
+    # run without a stop
     assert sorted(p.name for p in tune.glob("train_member_*")) == trials
-    client = MlflowClient(f"sqlite:///{root}/mlflow.db")
-    members = [
-        r for r in _members(root, "pbt-kill") if r.data.tags.get("lander.interrupted") != "true"
-    ]
-    assert [r.info.status for r in members] == ["FINISHED", "FINISHED"]
-    for r in members:
-        for curve in _returns(client, r.info.run_id, r.info.experiment_id).values():
-            assert len(curve) == 8
+    resumed = _outcome(root, "pbt-stopped")
+    assert resumed == reference
+    assert all(o[0] == "FINISHED" and len(c) == 10 for o in resumed.values() for c in o[4].values())

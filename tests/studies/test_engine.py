@@ -512,9 +512,9 @@ OLD_KEYS = ("kind", "seeds", "episodes", "loss", "agent", "env", "test_env")
 def test_a_changed_spec_is_refused_naming_what_changed(tmp_path):
     spec = parse_spec({**TINY, "name": "fp"})
     StudyDriver(spec, SweepOptions(root=tmp_path))  # creates the study, runs nothing
-    changes = {
-        "search_space": {**TINY, "search_space": {"lr": TINY["search_space"]["lr"]}},
-        "bootstrap": {**TINY, "bootstrap": {"n_resamples": 600}},
+    changes = {  # a table's own key is named where it changed
+        "search_space.hidden_2": {**TINY, "search_space": {"lr": TINY["search_space"]["lr"]}},
+        "bootstrap.n_resamples": {**TINY, "bootstrap": {"n_resamples": 600}},
         "loss_last_n": {**TINY, "loss_last_n": 7},
     }
     for key, data in changes.items():

@@ -81,7 +81,13 @@ def test_the_base_spec_parses():
         ("n_trials", 4, "n_trials: 4 is not used by a 'pbt' study"),
         ("pruner/type", "median", "pruner.type: 'median'; a 'pbt' study is scheduled by"),
         ("search_space", None, "search_space: a 'pbt' study needs the hyperparameters to perturb"),
-        ("agent/preset", "ppo-default", "agent.preset: 'ppo-default' is a ppo preset; a 'pbt'"),
+        (
+            "agent/preset",
+            "ppo-default",
+            "agent.preset: 'ppo-default' is a ppo preset; a 'pbt' study perturbs a DQN trainer "
+            "mid-run; allowed: ['area-optimised', 'pretraining', 'raw-area', 'raw-reward', "
+            "'reward-optimised', 'untuned']",
+        ),
     ],
 )
 def test_a_bad_pbt_setting_is_one_line_naming_it(path, value, expected):
