@@ -10,7 +10,7 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from cli import (
     changed_env,
@@ -53,8 +53,10 @@ class OneLineParser(argparse.ArgumentParser):
     eight lines a user has to read past. Subcommand parsers are of the same class.
     """
 
-    commands: dict[str, argparse.ArgumentParser] = {}
-    """The subcommands' parsers by name (set on ``lander``'s parser)."""
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.commands: dict[str, argparse.ArgumentParser] = {}
+        """The subcommands' parsers by name (set on ``lander``'s parser)."""
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
