@@ -95,6 +95,13 @@ class PBTSpec(BaseModel):
             raise ValueError(f"{value!r}; allowed: a probability in [0, 1]")
         return value
 
+    @field_validator("perturbation_factors", mode="before")
+    @classmethod
+    def _two_factors(cls, value: Any) -> Any:
+        if not isinstance(value, list | tuple) or len(value) != 2:
+            raise ValueError(f"{value!r}; allowed: two numbers > 0, e.g. [1.2, 0.8]")
+        return value
+
     @field_validator("perturbation_factors")
     @classmethod
     def _factors(cls, value: tuple[float, float]) -> tuple[float, float]:

@@ -47,6 +47,26 @@ def stop_signals_raise() -> Iterator[None]:
             signal.signal(s, handler)
 
 
+def _raise_sigint(signum: int, frame: Any) -> None:
+    signal.raise_signal(signal.SIGINT)
+
+
+@contextlib.contextmanager
+def stop_signals_as_sigint() -> Iterator[None]:
+    """SIGTERM/SIGHUP raise SIGINT while the block runs: for a block that stops cleanly on
+    SIGINT by itself (Ray Tune saves its experiment state and returns), so that every stop
+    takes that path instead of a KeyboardInterrupt through the middle of its loop."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _raise_sigint) for s in _STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
 @contextlib.contextmanager
 def stop_signals_ignored() -> Iterator[None]:
     """A second Ctrl-C/SIGTERM does not cut the clean-up short."""
@@ -62,4 +82,9 @@ def stop_signals_ignored() -> Iterator[None]:
             signal.signal(s, handler)
 
 
-__all__ = ["SweepInterrupted", "stop_signals_ignored", "stop_signals_raise"]
+__all__ = [
+    "SweepInterrupted",
+    "stop_signals_as_sigint",
+    "stop_signals_ignored",
+    "stop_signals_raise",
+]

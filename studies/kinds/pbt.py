@@ -35,6 +35,7 @@ from lander.vocabulary import (
     TAG_TRIAL,
     TUNE_FOLDER,
 )
+from studies.engine.signals import stop_signals_as_sigint
 from studies.errors import StudyError
 from studies.kind import ExternalKind, ProgressFn
 from studies.kinds.optuna_study import load_study
@@ -144,7 +145,7 @@ class PBTKind(ExternalKind):
         self.running = True
         try:
             watch = Watch(progress, self._clones())
-            with quiet_tune(self.spec.name, watch):
+            with quiet_tune(self.spec.name, watch), stop_signals_as_sigint():
                 make_tuner(plan, self.tune_path).fit()
         except MemberFailed as failed:
             run = ctx.client.get_run(self.parent_runs[failed.member])

@@ -62,6 +62,9 @@ from studies.worker import SeedTask, record_seeds
 #: Tune's metric and time attribute in a member's reports.
 SCORE = "score"
 EPISODES = "episodes"
+#: A member's reports: the donor and episode count of the clone it started from (or -1).
+CLONED_FROM = "cloned_from"
+CLONED_AT = "cloned_at"
 
 
 @dataclass
@@ -123,7 +126,9 @@ def _train(config: dict[str, Any], plan: MemberPlan, member: int, run_id: str) -
     agent, env = spec.configs(params)
     demos = load_demonstrations(spec.demos) if spec.demos else None
     checkpoint = tune.get_checkpoint()
-    cloned: dict[str, int] = {}
+    # Every report carries the same keys (Tune's CSV log fixes its columns at the first):
+    # the clone this trainable started from, or -1.
+    cloned = {CLONED_FROM: -1, CLONED_AT: -1}
     if checkpoint is None:
         trainer = DQNTrainer(agent, env, spec.seed_list, spec.episodes, demos)
         state = MemberState(member)
@@ -138,7 +143,7 @@ def _train(config: dict[str, Any], plan: MemberPlan, member: int, run_id: str) -
             history = client.get_metric_history(run_id, CLONED_FROM_METRIC)
             if all(m.step != state.episodes for m in history):  # not a restart of the clone
                 client.log_metric(run_id, CLONED_FROM_METRIC, donor, step=state.episodes)
-            cloned = {"cloned_from": donor, "cloned_at": state.episodes}
+            cloned = {CLONED_FROM: donor, CLONED_AT: state.episodes}
     started = int(time.time() * 1000)
     t0 = time.perf_counter()
     for milestone in spec.pbt.milestones(spec.episodes):
@@ -250,8 +255,8 @@ class PopulationCallback(tune.Callback):
         self, iteration: int, trials: list[Any], trial: Any, result: dict[str, Any], **info: Any
     ) -> None:
         watch = WATCHES.get(self.study)
-        if watch is not None and "cloned_at" in result:
-            watch.clones.add((member_index(trial.trial_id), int(result["cloned_at"])))
+        if watch is not None and int(result.get(CLONED_AT, -1)) >= 0:
+            watch.clones.add((member_index(trial.trial_id), int(result[CLONED_AT])))
         self.show(trials)
 
     def on_trial_complete(self, iteration: int, trials: list[Any], trial: Any, **info: Any) -> None:

@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -186,23 +188,39 @@ def _outcome(root: Path, study: str) -> dict[int, tuple]:
     return out
 
 
-def _stop_when_apart(command: list[str], env: dict[str, str], tune: Path, sig: int) -> str:
-    """Start a sweep and send ``sig`` to its driver when its members stand at different
-    checkpoints (one interval apart), the state a restored scheduler must make synchronous
-    again; returns the driver's stderr."""
+BAR = re.compile(r"population:.*\| (\d+)/(\d+) ")
+
+
+def _stop_when_apart(command: list[str], env: dict[str, str], sig: int) -> tuple[str, int, int]:
+    """Start a sweep of 3 members perturbed every 2 episodes and send ``sig`` to its
+    driver once it has made progress of its own and its bar shows the members at
+    different episode counts (a total that is not a multiple of 3 x 2), the state a
+    restored scheduler must make synchronous again. Returns the driver's stderr, the
+    episodes its bar started from and those it showed when stopped."""
     proc = subprocess.Popen(
         command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
     )
+    lines: list[str] = []
+    stream = proc.stderr
+    assert stream is not None
+    reader = threading.Thread(target=lambda: lines.extend(iter(stream.readline, "")))
+    reader.start()
     try:
-        deadline = time.time() + 600
+        deadline, first, done = time.time() + 600, None, 0
         while time.time() < deadline and proc.poll() is None:
-            counts = [len(list(t.glob("checkpoint_*"))) for t in tune.glob("train_member_*")]
-            if len(counts) == 3 and min(counts) >= 1 and max(counts) > min(counts):
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, proc.communicate()[1][-3000:]
+            bars = [m for line in list(lines) if (m := BAR.search(line))]
+            if bars:
+                done, total = int(bars[-1][1]), int(bars[-1][2])
+                first = done if first is None else first
+                if first < done < total and done % 6:
+                    break
+            time.sleep(0.02)
+        assert proc.poll() is None, "".join(lines)[-3000:]
         proc.send_signal(sig)
-        return proc.communicate(timeout=120)[1]
+        proc.wait(timeout=120)
+        reader.join(timeout=30)
+        assert first is not None
+        return "".join(lines), first, done
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -211,7 +229,7 @@ def _stop_when_apart(command: list[str], env: dict[str, str], tune: Path, sig: i
 
 @pytest.mark.slow
 def test_a_stopped_and_a_killed_population_resume_to_the_uninterrupted_end(tmp_path):
-    """Ctrl-C, then a killed driver, each while the members stand one interval apart; each
+    """SIGTERM, Ctrl-C, then a killed driver, each while the members stand one interval apart; each
     rerun restores the Tune experiment, and the population ends exactly as the same spec
     run without a stop: the same clones at the same episodes, the same schedules, curves
     and losses (perturbations synchronous after a restore, and drawn as they would have
@@ -235,13 +253,19 @@ def test_a_stopped_and_a_killed_population_resume_to_the_uninterrupted_end(tmp_p
     assert sum(len(o[3]) for o in reference.values()) == 4  # one clone at each of 2, 4, 6, 8
 
     command, tune = commands["pbt-stopped"], root / "tune" / "pbt-stopped"
-    err = _stop_when_apart(command, env, tune, signal.SIGINT)
-    assert "run the same command to resume" in err, err[-3000:]
-    # a stopped driver closes its unfinished members' runs; the rerun reopens them
-    statuses = {r.info.status for r in _members(root, "pbt-stopped")}
-    assert "KILLED" in statuses and statuses <= {"KILLED", "FINISHED"}, statuses
+    reached = 0
+    for stop in (signal.SIGTERM, signal.SIGINT):  # SIGTERM takes Tune's own SIGINT path
+        err, first, stopped_at = _stop_when_apart(command, env, stop)
+        # a stop keeps every report the driver had (Tune saved its state on the way out)
+        assert first >= reached, (first, reached)
+        reached = stopped_at
+        assert "run the same command to resume" in err, err[-3000:]
+        # a stopped driver closes its unfinished members' runs; the rerun reopens them
+        statuses = {r.info.status for r in _members(root, "pbt-stopped")}
+        assert "KILLED" in statuses and statuses <= {"KILLED", "FINISHED"}, statuses
     trials = sorted(p.name for p in tune.glob("train_member_*"))
-    _stop_when_apart(command, env, tune, signal.SIGKILL)  # the driver only: no clean-up
+    _, first, _ = _stop_when_apart(command, env, signal.SIGKILL)  # the driver only
+    assert first >= reached, (first, reached)
     again = subprocess.run(command, capture_output=True, text=True, env=env, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "population 'pbt-stopped': 3 of 3 members" in again.stdout

@@ -57,6 +57,16 @@ def test_the_base_spec_parses():
         ("pbt/population", 1, "pbt.population: 1; allowed: an integer >= 2"),
         ("pbt/resample_probability", 1.5, "pbt.resample_probability: 1.5; allowed: a probability"),
         (
+            "pbt/perturbation_factors",
+            [1.2],
+            "pbt.perturbation_factors: [1.2]; allowed: two numbers > 0, e.g. [1.2, 0.8]",
+        ),
+        (
+            "pbt/perturbation_factors",
+            [1.2, 0.8, 1.5],
+            "pbt.perturbation_factors: [1.2, 0.8, 1.5]; allowed: two numbers > 0",
+        ),
+        (
             "search_space/hidden_1",
             {"type": "int", "low": 8, "high": 16},
             "search_space.hidden_1: a layer size cannot change while a member trains; "
