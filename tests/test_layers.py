@@ -90,6 +90,14 @@ def _defined_names(tree: ast.Module) -> set[str]:
     return names
 
 
+#: Private names a library grants to the classes that extend it: each with where it does.
+GRANTED = {
+    # Ray Tune hands schedulers a wrapped controller whose whitelist names it
+    # (``TuneController._wrapped``: ``runner_whitelist_attr``).
+    "_set_trial_status": "ray.tune.execution.tune_controller",
+}
+
+
 def private_reaches(path: Path) -> list[str]:
     """``path:line: what`` for each private name of another module used in ``path``."""
     tree = ast.parse(path.read_text(), filename=str(path))
@@ -120,7 +128,7 @@ def private_reaches(path: Path) -> list[str]:
             base = node.value
             if isinstance(base, ast.Name) and base.id in ("self", "cls"):
                 continue
-            if node.attr not in own:
+            if node.attr not in own and node.attr not in GRANTED:
                 problems.append((line, f"{where}: {ast.unparse(base)}.{node.attr}"))
     return [text for _, text in sorted(problems)]
 
@@ -130,6 +138,14 @@ def test_no_private_name_is_used_outside_its_module():
     assert len(files) > 50, "the checked folders hold fewer modules than expected"
     problems = [p for f in files for p in private_reaches(f)]
     assert not problems, "private names used outside their module:\n" + "\n".join(problems)
+
+
+def test_each_granted_private_name_is_still_granted():
+    import importlib
+    import inspect
+
+    for name, module in GRANTED.items():
+        assert f'"{name}"' in inspect.getsource(importlib.import_module(module)), name
 
 
 def test_the_private_name_check_finds_each_kind_of_reach(tmp_path):
