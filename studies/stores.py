@@ -330,12 +330,11 @@ def check_ray_address(address: str | None) -> None:
     if address in (None, "", "local", "auto"):
         return
     assert address is not None
+    named = "RAY_ADDRESS" if address == os.environ.get("RAY_ADDRESS") else "--ray-address"
     target = address.split("://", 1)[-1]
     host, _, port_text = target.rpartition(":")
     if not host or not port_text.isdigit():
-        named = "RAY_ADDRESS" if address == os.environ.get("RAY_ADDRESS") else "--ray-address"
         raise ValueError(f"{named} {address!r}: expected HOST:PORT, ray://HOST:PORT, auto or local")
-    named = "RAY_ADDRESS" if address == os.environ.get("RAY_ADDRESS") else "--ray-address"
     probe_server(host, int(port_text), named)
 
 

@@ -33,53 +33,40 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
 
 
 @contextlib.contextmanager
-def stop_signals_raise() -> Iterator[None]:
-    """SIGTERM/SIGHUP raise KeyboardInterrupt while the block runs (main thread only;
-    installed after ``ray.init``, which sets handlers of its own)."""
+def _handled(signals: tuple[int, ...], handler: Any) -> Iterator[None]:
+    """``handler`` for ``signals`` while the block runs, the old ones restored after (main
+    thread only: elsewhere Python cannot set handlers, and the block runs as it is)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = {s: signal.signal(s, _raise_interrupt) for s in _STOP_SIGNALS}
+    old = {s: signal.signal(s, handler) for s in signals}
     try:
         yield
     finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
+        for s, previous in old.items():
+            signal.signal(s, previous)
+
+
+def stop_signals_raise() -> contextlib.AbstractContextManager[None]:
+    """SIGTERM/SIGHUP raise KeyboardInterrupt while the block runs (main thread only;
+    installed after ``ray.init``, which sets handlers of its own)."""
+    return _handled(_STOP_SIGNALS, _raise_interrupt)
 
 
 def _raise_sigint(signum: int, frame: Any) -> None:
     signal.raise_signal(signal.SIGINT)
 
 
-@contextlib.contextmanager
-def stop_signals_as_sigint() -> Iterator[None]:
+def stop_signals_as_sigint() -> contextlib.AbstractContextManager[None]:
     """SIGTERM/SIGHUP raise SIGINT while the block runs: for a block that stops cleanly on
     SIGINT by itself (Ray Tune saves its experiment state and returns), so that every stop
     takes that path instead of a KeyboardInterrupt through the middle of its loop."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: signal.signal(s, _raise_sigint) for s in _STOP_SIGNALS}
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
+    return _handled(_STOP_SIGNALS, _raise_sigint)
 
 
-@contextlib.contextmanager
-def stop_signals_ignored() -> Iterator[None]:
+def stop_signals_ignored() -> contextlib.AbstractContextManager[None]:
     """A second Ctrl-C/SIGTERM does not cut the clean-up short."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    stops = (signal.SIGINT, *_STOP_SIGNALS)
-    old = {s: signal.signal(s, signal.SIG_IGN) for s in stops}
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
+    return _handled((signal.SIGINT, *_STOP_SIGNALS), signal.SIG_IGN)
 
 
 __all__ = [
