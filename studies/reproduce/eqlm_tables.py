@@ -62,6 +62,7 @@ from studies.reproduce.eqlm_flights import (
 )
 from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.table import Measured
+from studies.reproduce.training import mean_ci
 
 V_LIM_MPS, R_LIM_M = 2.0, 5.0
 """The goal of §4.2 that §6.3.3's rates count: landing under 2 m/s within 5 m."""
@@ -266,8 +267,15 @@ def stats(frame: pd.DataFrame, metric: str) -> dict[str, float]:
     }
 
 
-def _rows(frame: pd.DataFrame, column: str, label: str) -> list[Measured]:
-    return [Measured(m, stats(frame, m), label, column) for m in TERMINAL_METRICS]
+def episode_rows(frame: pd.DataFrame, column: str, label: str) -> list[Measured]:
+    """Each terminal metric of ``frame``'s episodes pooled; where the frame holds several
+    agents (update seeds), with the 95 % interval of their means."""
+    rows = []
+    for m in TERMINAL_METRICS:
+        per_agent = frame.groupby("agent")[m].mean() if "agent" in frame else None
+        ci = mean_ci(per_agent.astype(float).tolist()) if per_agent is not None else None
+        rows.append(Measured(m, stats(frame, m), label, column, ci))
+    return rows
 
 
 def _front_rows(
@@ -420,13 +428,13 @@ def run_table_6_4(context: RunContext) -> Reproduction:
     runs = grid.spec.pretrain.runs
     mine = "the carried-on agent's" if best == p else f"not the carried-on agent's ({p})"
     measured = [
-        *_rows(
+        *episode_rows(
             pretrained[pretrained.agent == best],
             "pretrained",
             f"ours: pretraining run {best}, best last-100 return; {mine}",
         ),
-        *_rows(pretrained, "pretrained", f"ours: {runs} runs pooled"),
-        *_rows(eqlm, "EQLM updates", _chosen_label(cell)),
+        *episode_rows(pretrained, "pretrained", f"ours: {runs} runs pooled"),
+        *episode_rows(eqlm, "EQLM updates", _chosen_label(cell)),
     ]
     n = grid.sizes.test_episodes
     notes = (
@@ -479,9 +487,9 @@ def run_table_6_5(context: RunContext) -> Reproduction:
     loops, failed = _open_loop([f for k, f in frames.items() if k.startswith("open-loop/")])
     n_ics = len(z.open_loop_ics) if z.open_loop_ics else 33
     measured = [
-        *_rows(descent, DESCENT, _chosen_label(cell)),
+        *episode_rows(descent, DESCENT, _chosen_label(cell)),
         *(
-            _rows(loops, OPEN_LOOP, f"ours: {n_ics} initial states x {z.open_loop_repeats}")
+            episode_rows(loops, OPEN_LOOP, f"ours: {n_ics} initial states x {z.open_loop_repeats}")
             if len(loops)
             else []
         ),
@@ -530,8 +538,8 @@ def run_table_6_7(context: RunContext) -> Reproduction:
     offline = next(f for k, f in frames.items() if "/offline/" in k)
     online = next(f for k, f in frames.items() if "/online-" in k)
     measured = [
-        *_rows(offline, "offline updated", pooled),
-        *_rows(online, "online updated", pooled),
+        *episode_rows(offline, "offline updated", pooled),
+        *episode_rows(online, "online updated", pooled),
     ]
     notes = (
         f"The agent carried on from Table 6.3 ({_chosen_label(cell)[6:]}) after its "
@@ -552,8 +560,8 @@ def run_table_6_8(context: RunContext) -> Reproduction:
     loops, failed = _open_loop([f for k, f in frames.items() if "/open-loop/" in k])
     pooled = f"ours: {z.changed_seeds} seeds x {z.changed_test_episodes} pooled"
     measured = [
-        *_rows(online, DESCENT, pooled),
-        *(_rows(loops, OPEN_LOOP, f"ours: {len(loops)} flights") if len(loops) else []),
+        *episode_rows(online, DESCENT, pooled),
+        *(episode_rows(loops, OPEN_LOOP, f"ours: {len(loops)} flights") if len(loops) else []),
     ]
     notes = (
         f"The online-updated agents of Table 6.7 (N_ep = {2**z.changed_exponent}) with the "

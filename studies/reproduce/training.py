@@ -233,7 +233,7 @@ def _stats(values: pd.Series) -> dict[str, float]:
     }
 
 
-def _mean_ci(per_seed: Sequence[float]) -> tuple[float, float] | None:
+def mean_ci(per_seed: Sequence[float]) -> tuple[float, float] | None:
     """The 95 % bootstrap interval of the mean over seeds (None for a single seed)."""
     from studies.losses import trial_loss
 
@@ -262,7 +262,7 @@ def column_rows(
                 _stats(pooled[metric]),
                 f"ours: {len(trained.tests)} seeds pooled",
                 column,
-                _mean_ci(per_seed),
+                mean_ci(per_seed),
             ),
         ]
     return best, rows

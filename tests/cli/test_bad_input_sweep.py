@@ -1,18 +1,21 @@
 """Bad input to ``lander sweep``, ``quickstart``, ``export``, ``changed-env`` and ``ui``.
 
 Each case: exit status 2, exactly one error line on stderr naming the option or spec
-field, no traceback, nothing created or changed in the working folder, within seconds
+field, no traceback, nothing created or changed in the working folder, without waiting
 (no case starts Ray or a server: validation comes first).
 """
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
 
 from tests.cli.helpers import run_main, tree_state
+
+# A refusal is immediate; a command that instead waits on an unreachable store (MLflow
+# retries for minutes) is stopped here and fails, rather than passing late.
+pytestmark = pytest.mark.timeout(120)
 
 SPECS = Path(__file__).parent / "specs"
 TPE = str(SPECS / "b-tpe-tiny.toml")
@@ -106,15 +109,12 @@ def _id(case: tuple[list[str], str]) -> str:
 
 def _check(argv: list[str], fragment: str, folder: Path, capsys: pytest.CaptureFixture[str]) -> str:
     before = tree_state(folder)
-    t0 = time.monotonic()
     outcome = run_main(argv, capsys)
-    elapsed = time.monotonic() - t0
     assert outcome.code == 2, (outcome.code, outcome.err)
     assert len(outcome.error_lines) == 1, outcome.err
     assert fragment in outcome.error_lines[0], outcome.error_lines
     assert "Traceback" not in outcome.err
     assert tree_state(folder) == before
-    assert elapsed < 30.0, f"took {elapsed:.1f} s"  # a hang (MLflow retries) is minutes
     return outcome.error_lines[0]
 
 

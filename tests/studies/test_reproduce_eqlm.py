@@ -1,4 +1,5 @@
-"""Tables 6.2-6.8: the rules that carry an agent on, and the rebuilt agent is the grid's."""
+"""Tables 6.2-6.8: the rules that carry an agent on, the interval over update seeds, and the
+rebuilt agent is the grid's."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from studies.reproduce.eqlm_tables import choose_pair, choose_seed
+from lander.vocabulary import TERMINAL_METRICS, XY_POSITION
+from studies.reproduce.eqlm_tables import choose_pair, choose_seed, episode_rows
 
 Z = "mean_z_velocity_mps"
 
@@ -30,6 +32,23 @@ def test_the_member_with_the_lowest_mean_z_velocity_is_carried_on() -> None:
     front = _front([(0, 1, 8, 2.0), (0, 1, 9, 1.2), (0, 1, 10, 1.9)])
     assert choose_seed(front) == 9
     assert choose_seed(_front([(0, 1, 12, 1.0), (0, 1, 11, 1.0)])) == 11
+
+
+def test_rows_of_several_update_seeds_carry_the_interval_of_their_means() -> None:
+    # Four update seeds whose xy-position means are 1, 2, 3 and 4 m (two episodes each):
+    # the interval of the mean over seeds lies within the seeds' means and holds 2.5.
+    episodes = [(a, e, float(a + 1) + d) for a in range(4) for e, d in ((1, -0.5), (2, 0.5))]
+    frame = pd.DataFrame(episodes, columns=["agent", "episode", XY_POSITION])
+    for m in TERMINAL_METRICS[1:]:
+        frame[m] = 1.0
+    (row,) = [r for r in episode_rows(frame, "offline updated", "ours") if r.metric == XY_POSITION]
+    assert row.values["mean"] == 2.5
+    assert row.ci is not None
+    low, high = row.ci
+    assert 1.0 <= low < 2.5 < high <= 4.0
+    # a frame without update seeds (open-loop flights) has no interval
+    alone = episode_rows(frame.drop(columns="agent"), "open loop", "ours")
+    assert all(r.ci is None for r in alone)
 
 
 @pytest.mark.slow  # a smoke grid and two flights: about 35 s on 2 busy cores
