@@ -417,6 +417,11 @@ def test_table_markdown(table: Any, seed: int, n_episodes: int) -> str:
 
 def learning_curve_png(curve: Any, path: Path, title: str) -> None:
     """The seed's episode returns (and mean TD loss, if any) as a PNG."""
+    learning_curve_figure(curve, title).savefig(path, dpi=90)
+
+
+def learning_curve_figure(curve: Any, title: str) -> Any:
+    """The figure of :func:`learning_curve_png` (a matplotlib ``Figure``, Agg backend)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -431,10 +436,14 @@ def learning_curve_png(curve: Any, path: Path, title: str) -> None:
     if has_loss:
         axes[1].plot(curve["episode"], curve["mean_loss"], lw=1.0, color="tab:red")
         axes[1].set_ylabel("mean TD loss")
-        axes[1].set_yscale("symlog")
+        loss = curve["mean_loss"].dropna()
+        # A loss that falls by decades reads on a log axis; one within a decade on a linear
+        # one (a log axis over less than a decade has no major tick to label).
+        if len(loss) and float(loss.min()) > 0 and float(loss.max()) > 10 * float(loss.min()):
+            axes[1].set_yscale("log")
     axes[-1].set_xlabel("episode")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    return fig
 
 
 def example_trajectory(policy: Any, config: EnvConfig, continuous: bool, seed: int) -> Any:
