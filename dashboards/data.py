@@ -33,6 +33,7 @@ from lander.vocabulary import (
     TAG_INIT,
     TAG_KIND,
     TAG_PRETRAIN,
+    TAG_SCHEDULER,
     TAG_SEED,
     TAG_TRIAL,
     TERMINAL_METRICS,
@@ -48,6 +49,7 @@ from studies.pareto import (
     front_table,
     pareto_front,
     runs_frame,
+    uncounted_trials,
 )
 from studies.stores import experiment_id, open_tracking
 from studies.validation import ValidationTable, read_validations
@@ -113,6 +115,18 @@ class ReportData:
     """Per configuration label: the mean over its seeds of each :func:`summary_columns`."""
     validations: list[ValidationTable] = field(default_factory=list)
     """The study's held-out validations (``lander validate``), oldest first."""
+    population: bool = False
+    """The trials are the members of a population (PBT) study."""
+
+    @property
+    def noun(self) -> str:
+        """What one configuration is called: a trial, a member or a (pretrain, init) pair."""
+        return "(pretrain, init) pair" if self.grid else "member" if self.population else "trial"
+
+
+def is_population(trials: list[Any]) -> bool:
+    """Whether the trial runs are a population's members (they name their scheduler)."""
+    return any(TAG_SCHEDULER in r.data.tags for r in trials)
 
 
 def group_configs(seeds: list[Any], trials: list[Any], grid: bool) -> list[Config]:
@@ -123,6 +137,7 @@ def group_configs(seeds: list[Any], trials: list[Any], grid: bool) -> list[Confi
         key = (int(t[TAG_PRETRAIN]), int(t[TAG_INIT])) if grid else t[TAG_TRIAL]
         groups.setdefault(key, []).append(run)
     parents = {r.data.tags.get(TAG_TRIAL): r for r in trials}
+    noun = "member" if is_population(trials) else "trial"
     ranked_by = f"{TEST_PREFIX}{DEFAULT_OBJECTIVES[0]}"  # the mean xy-position
 
     def score(key: Any) -> tuple[bool, float]:
@@ -142,7 +157,7 @@ def group_configs(seeds: list[Any], trials: list[Any], grid: bool) -> list[Confi
         else:
             parent = parents.get(key)
             parent_run = None if parent is None else parent.info.run_id
-            out.append(Config(key, config_label({"trial": key}), runs, parent_run))
+            out.append(Config(key, config_label({noun: key}), runs, parent_run))
     return out
 
 
@@ -237,6 +252,21 @@ def hacking_line(episodes: pd.DataFrame | None, runs: list[Any]) -> str:
     )
 
 
+def _nothing_to_report(client: Any, eid: str, experiment: str) -> str:
+    """Why an experiment without counted runs has no report, and what to do about it."""
+    unfinished = [r for r in uncounted_trials(client, eid) if r.info.status != "FAILED"]
+    if not unfinished:
+        return (
+            f"--experiment {experiment!r} has no seed runs of complete trials "
+            "or finished grid cells to report"
+        )
+    noun = "members" if is_population(unfinished) else "trials"
+    return (
+        f"--experiment {experiment!r} has no finished {noun} yet ({len(unfinished)} "
+        f"unfinished); rerun its sweep to finish them, then report"
+    )
+
+
 def read_report_data(
     experiment: str, tracking_uri: str, storage: str | None = None, smooth_episodes: int = 150
 ) -> ReportData:
@@ -256,10 +286,7 @@ def read_report_data(
     eid = experiment_id(client, experiment, tracking_uri)
     seeds = counted_runs(client, eid)
     if not seeds:
-        raise ValueError(
-            f"--experiment {experiment!r} has no seed runs of complete trials "
-            "or finished grid cells to report"
-        )
+        raise ValueError(_nothing_to_report(client, eid, experiment))
     grid = any(r.data.tags.get(TAG_KIND) == RUN_CELL for r in seeds)
     trials = [] if grid else counted_trials(client, eid)
     study = None if grid else load_study(trials, storage, experiment)
@@ -296,6 +323,7 @@ def read_report_data(
         pareto=read_pareto(seeds),
         means=config_means(configs),
         validations=read_validations(client, eid),
+        population=is_population(trials),
     )
 
 
@@ -307,6 +335,7 @@ __all__ = [
     "config_means",
     "group_configs",
     "hacking_line",
+    "is_population",
     "learning_curves",
     "moving_average",
     "read_artifact",

@@ -50,7 +50,6 @@ FIGURE_TITLES = {
 }
 #: The captions that do not depend on the data (the others: :func:`caption`).
 FIXED_CAPTIONS = {
-    LEARNING_CURVES: "Best trials by loss; the band is one standard deviation across seeds.",
     PARALLEL_COORDINATES: "Each line is a trial; the colour is its loss (dark: low).",
     IMPORTANCES: "Optuna's fANOVA importance of each searched parameter.",
     BOX_PLOTS: "Fuel and terminal xy-position over the test episodes of each configuration.",
@@ -100,6 +99,9 @@ def figure_section(name: str, png: Path, title: str, caption: str) -> str:
 
 def caption(name: str, data: ReportData) -> str:
     """The caption of figure ``name``: what it shows of ``data``."""
+    if name == LEARNING_CURVES:
+        ranked = "mean xy-position" if data.grid else "loss"
+        return f"Best {data.noun}s by {ranked}; the band is one standard deviation across seeds."
     if name == TERMINAL_STATES:
         best = next(iter(data.tests))
         episodes = len(data.tests[best])
@@ -121,6 +123,8 @@ def summary_text(data: ReportData) -> str:
             f"seed) over {len(p)} pretraining runs x {len(i)} initialisations x {len(s)} seeds; "
             f"{len(data.configs)} (pretrain, init) pairs"
         )
+    if data.population:
+        return f"Population: {len(data.configs)} finished members, {len(data.seeds)} seed runs"
     return f"Study: {len(data.configs)} complete trials, {len(data.seeds)} seed runs"
 
 
@@ -151,14 +155,15 @@ def config_tables_section(data: ReportData, ui_url: str) -> str:
     from lander.stats import terminal_table, terminal_table_markdown
 
     rows = []
+    column = data.noun.capitalize()
     for config in data.configs:
         if data.grid:
             head: dict[str, Any] = {"Pre. Run": config.key[0], "Init. Run": config.key[1]}
         elif config.parent_run:
             url = run_url(ui_url, data.experiment_id, config.parent_run)
-            head = {"Trial": link(url, config.label)}
+            head = {column: link(url, config.label)}
         else:
-            head = {"Trial": html.escape(config.label)}
+            head = {column: html.escape(config.label)}
         head["Seeds"] = len(config.runs)
         means = data.means.loc[config.label]
         rows.append({**head, **{column_label(c): means[c] for c in data.means.columns}})
@@ -167,11 +172,10 @@ def config_tables_section(data: ReportData, ui_url: str) -> str:
     summary_line = hacking_line(every, all_runs)
     if data.tests and len(data.tests) < len(data.configs):
         summary_line += f" (test episodes of the {len(data.tests)} configurations tabulated below)"
-    what = "(pretrain, init) pair" if data.grid else "trial"
     parts = [
-        f"<h3>All configurations</h3><p>Mean over each {what}'s seeds of the per-seed test "
-        "statistics (Table 4.4 statistics per run).</p>",
-        table_html(pd.DataFrame(rows), html_columns=("Trial",)),
+        f"<h3>All configurations</h3><p>Mean over each {data.noun}'s seeds of the per-seed "
+        "test statistics (Table 4.4 statistics per run).</p>",
+        table_html(pd.DataFrame(rows), html_columns=(column,)),
         _hacking_p(summary_line),
     ]
     for label, episodes in data.tests.items():

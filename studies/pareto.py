@@ -162,6 +162,13 @@ def counted_trials(client: Any, experiment_id: str) -> list[Any]:
     ]
 
 
+def uncounted_trials(client: Any, experiment_id: str) -> list[Any]:
+    """The trial runs :func:`counted_trials` leaves out: running, stopped (KILLED, a
+    paused population member), failed or interrupted."""
+    counted = {r.info.run_id for r in counted_trials(client, experiment_id)}
+    return [r for r in _search(client, experiment_id, _TRIAL_RUNS) if r.info.run_id not in counted]
+
+
 def runs_frame(runs: Sequence[Any]) -> pd.DataFrame:
     """One row per run: ``run_id``, the configuration tags (``trial``, ``seed``,
     ``pretrain``, ``init``) and every ``test_*`` metric without its prefix."""
@@ -181,7 +188,10 @@ def runs_frame(runs: Sequence[Any]) -> pd.DataFrame:
 
 
 def config_label(row: Any) -> str:
-    """A run's configuration in words: ``trial 3`` or ``pretrain 1, init 0``."""
+    """A run's configuration in words: ``trial 3``, ``member 3`` (of a population) or
+    ``pretrain 1, init 0``."""
+    if "member" in row and pd.notna(row["member"]):
+        return f"member {row['member']}"
     if "trial" in row and pd.notna(row["trial"]):
         return f"trial {row['trial']}"
     return f"pretrain {row['pretrain']}, init {row['init']}"
@@ -316,5 +326,6 @@ __all__ = [
     "parse_objectives",
     "plot_front",
     "runs_frame",
+    "uncounted_trials",
     "write_table",
 ]

@@ -1,11 +1,15 @@
-"""The report's data layer on real MLflow runs: configuration order, learning curves and
-the reward-hacking line of runs that kept only counts."""
+"""The report's data layer on real MLflow runs: configuration order and names, learning
+curves, the reward-hacking line of runs that kept only counts, and why an experiment without
+finished runs has no report."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
 from dashboards.data import group_configs, hacking_line, learning_curves
+from tests.cli.helpers import run_main, tree_state
 
 
 @pytest.fixture
@@ -14,13 +18,14 @@ def store(tmp_path):
     client = MlflowClient(uri)
     exp = client.create_experiment("d", artifact_location=(tmp_path / "a").as_uri())
 
-    def run(tags, metrics=None, history=None):
+    def run(tags, metrics=None, history=None, status="FINISHED"):
         rid = client.create_run(exp, tags=tags).info.run_id
         for key, value in (metrics or {}).items():
             client.log_metric(rid, key, value)
         for step, value in enumerate(history or []):
             client.log_metric(rid, "episode_return", float(value), step=step)
-        client.set_terminated(rid, "FINISHED")
+        if status != "RUNNING":
+            client.set_terminated(rid, status)
         return client.get_run(rid)
 
     return client, run
@@ -41,6 +46,34 @@ def test_trials_are_ordered_by_loss_and_seeds_by_seed(store):
     assert [c.label for c in configs] == ["trial b", "trial c", "trial a", "trial z"]
     assert [r.data.tags["lander.seed"] for r in configs[0].runs] == ["0", "1"]
     assert configs[0].parent_run == trials[1].info.run_id and configs[-1].parent_run is None
+
+
+def test_population_members_are_named_members(store):
+    _, run = store
+    tags = {"lander.kind": "trial", "lander.pbt.scheduler": "pbt"}
+    members = [run({**tags, "lander.trial": m}, {"loss": loss}) for m, loss in (("0", 3), ("1", 1))]
+    seeds = [run({"lander.kind": "seed", "lander.trial": m, "lander.seed": "0"}) for m in "01"]
+    assert [c.label for c in group_configs(seeds, members, grid=False)] == ["member 1", "member 0"]
+
+
+def test_a_population_with_no_finished_member_says_so_in_one_line(store, tmp_path, capsys):
+    # `lander report` on a population stopped before any member finished: its member runs
+    # are KILLED (a stopped driver) or RUNNING (a killed one), their seed runs unfinished.
+    _, run = store
+    tags = {"lander.kind": "trial", "lander.pbt.scheduler": "pbt"}
+    for member, status in (("0", "KILLED"), ("1", "RUNNING"), ("2", "FAILED")):
+        parent = run({**tags, "lander.trial": member}, status=status)
+        seed = {"lander.kind": "seed", "lander.trial": member, "lander.seed": "0"}
+        run({**seed, "mlflow.parentRunId": parent.info.run_id}, status="RUNNING")
+    before = tree_state(tmp_path)
+    argv = ["report", "--experiment", "d", "--out", str(tmp_path / "report")]
+    outcome = run_main([*argv, "--tracking-uri", f"sqlite:///{tmp_path}/mlflow.db"], capsys)
+    assert outcome.code == 2, outcome.err
+    assert outcome.error_lines == [
+        "lander report: error: --experiment 'd' has no finished members yet (2 unfinished); "
+        "rerun its sweep to finish them, then report"
+    ]
+    assert tree_state(tmp_path) == before and not Path(tmp_path / "report").exists()
 
 
 def test_grid_cells_are_ordered_by_mean_xy_position(store):
