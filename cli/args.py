@@ -7,6 +7,7 @@ with exit status 2, before any work starts or any file is written.
 from __future__ import annotations
 
 import argparse
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -47,19 +48,37 @@ def existing_file(text: str) -> Path:
     return path
 
 
+def _path(text: str) -> Path:
+    """A path option's value; an empty one, which would silently mean the current folder,
+    is refused."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is empty; allowed: a path")
+    return Path(text)
+
+
 def _check_parents(text: str, path: Path) -> Path:
-    """The nearest existing ancestor of ``path`` must be a folder (missing ones are made)."""
-    for parent in path.resolve().parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise argparse.ArgumentTypeError(f"{text}: {parent} is not a folder")
-            break
+    """The nearest existing ancestor of ``path`` must be a folder (missing ones are made)
+    that this user can write into: probed by making and removing an empty folder there,
+    so that a refusal comes now rather than after the work."""
+    folder = path.resolve()
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: {folder} is not a folder")
+    try:
+        with tempfile.TemporaryDirectory(dir=folder, prefix=".lander-probe-"):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise argparse.ArgumentTypeError(
+            f"{text} cannot be written ({reason} in {folder}); allowed: a folder you can write"
+        ) from None
     return path
 
 
 def output_dir(text: str) -> Path:
     """A folder to write into: it may exist as a folder, never as a file."""
-    path = Path(text)
+    path = _path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} exists and is not a folder")
     return _check_parents(text, path)
@@ -67,17 +86,17 @@ def output_dir(text: str) -> Path:
 
 def root_folder(text: str) -> Path:
     """A folder of stores (``--root``): made if missing, never a file."""
-    path = Path(text)
+    path = _path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(
             f"{text} exists and is not a folder; allowed: a folder (made if missing)"
         )
-    return path
+    return path  # not probed for writing: read-only commands take a --root too
 
 
 def output_file(text: str) -> Path:
     """A file to write: it may exist as a file, never as a folder."""
-    path = Path(text)
+    path = _path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a folder; give a file name")
     return _check_parents(text, path)

@@ -7,6 +7,7 @@ Bad input exits 2 with one line on stderr naming the option or field; an interru
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 from collections.abc import Sequence
@@ -103,6 +104,18 @@ def _one_line(exc: BaseException) -> str:
     return lines[0] if len(lines) == 1 else f"{lines[0]} (and {len(lines) - 1} more)"
 
 
+QUIET_LOGGERS = ("mlflow", "alembic", "ray")
+"""Libraries whose INFO lines (database set-up, a local Ray started) would break into the
+progress bars; their warnings and errors still show."""
+
+
+def _quiet_library_logs() -> None:
+    for name in QUIET_LOGGERS:
+        logger = logging.getLogger(name)
+        if logger.getEffectiveLevel() < logging.WARNING:
+            logger.setLevel(logging.WARNING)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``lander`` command; returns its exit status.
 
@@ -112,6 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     parser = build_parser()
     args = parser.parse_command(argv)
+    _quiet_library_logs()
     try:
         return int(args.func(args))
     except USER_ERRORS as exc:

@@ -21,7 +21,7 @@ from typing import Any
 from cli import options
 from cli.args import output_dir
 from cli.sweep import Bars
-from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale
+from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale, upstream
 from studies.reproduce.result import RunContext
 from studies.reproduce.run import RUNNERS, check_wired, output_name, reproduce, stores_folder
 from studies.reproduce.thesis import thesis_data
@@ -50,14 +50,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--scale",
         choices=SCALES,
-        default="reduced",
         help="full: the thesis's budget; reduced: at most about 2 hours on 2 cores "
-        "(default); smoke: seconds",
+        "(default); smoke: about a minute",
     )
     p.add_argument(
         "--out",
         type=output_dir,
-        default=DEFAULT_OUT,
         metavar="DIR",
         help=f"folder for table_<ID>.md and the stores of its runs, stores/<scale> "
         f"(default: {DEFAULT_OUT})",
@@ -105,14 +103,21 @@ def describe(entry: Entry, wired: bool) -> list[str]:
     )
     lines += _wrap("thesis", f"{_protocol(entry)}; shows {shows}")
     for scale in SCALES:
-        when = "seconds" if scale == "smoke" else _duration(entry.minutes(scale))
+        when = "~1 min" if scale == "smoke" else _duration(entry.minutes(scale))
         for i, work in enumerate(entry.work[scale]):
             lead = f"{scale:<9}{when:<10}" if i == 0 else " " * 19
             lines += textwrap.wrap(
                 work.describe(), WIDTH, initial_indent=f"      {lead}", subsequent_indent=" " * 25
             )
     if entry.after:
-        lines += _wrap("after", ", ".join(entry.after))
+        before = upstream(entry.id)
+        extra = {s: sum(CATALOGUE[b].minutes(s) for b in before) for s in ("reduced", "full")}
+        lines += _wrap(
+            "after",
+            f"{', '.join(before)}, which {'runs' if len(before) == 1 else 'run'} first unless "
+            f"the stores hold {'it' if len(before) == 1 else 'them'} (adding "
+            f"{_duration(extra['reduced'])} at reduced, {_duration(extra['full'])} at full)",
+        )
     for note in entry.notes:
         lines += _wrap("note", note)
     return lines
@@ -124,7 +129,7 @@ def listing() -> str:
         "lander reproduce ID [--scale full|reduced|smoke] [--out DIR] [--ray-address A] "
         "regenerates one of "
         "these beside the thesis's numbers. Scales: full = the thesis's budget; reduced = "
-        "at most about 2 hours on 2 cores (the default); smoke = seconds. Times are "
+        "at most about 2 hours on 2 cores (the default); smoke = about a minute. Times are "
         "estimates for a 2-core machine.",
         WIDTH,
     )
@@ -134,19 +139,20 @@ def listing() -> str:
 
 def run(args: argparse.Namespace) -> int:
     if args.id is None:
+        given = [f"--{n}" for n in ("scale", "out") if getattr(args, n) is not None]
+        if given:  # (--ray-address defaults to RAY_ADDRESS, so it cannot tell)
+            raise ValueError(
+                f"{' and '.join(given)} without an ID; allowed: lander reproduce ID "
+                f"[options], one of {', '.join(CATALOGUE)} (no ID and no option: the listing)"
+            )
         print(listing())
         return 0
-    scale: Scale = args.scale
+    scale: Scale = args.scale or "reduced"
+    args.out = args.out or DEFAULT_OUT
     check_wired(args.id, scale)  # before any work or any file
     check_ray_address(args.ray_address)
     command = shlex.join(["lander", "reproduce", args.id, "--scale", scale, "--out", str(args.out)])
-    after: list[str] = []
-    todo = list(CATALOGUE[args.id].after)
-    while todo:  # everything it builds on, nearest last
-        upstream = todo.pop()
-        if upstream not in after:
-            after.insert(0, upstream)
-            todo += CATALOGUE[upstream].after
+    after = upstream(args.id)
     if after:
         print(
             f"lander reproduce: {args.id} builds on {', '.join(after)}: they run first, or are "

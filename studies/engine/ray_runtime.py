@@ -11,6 +11,7 @@ only where they are free and points ``CUDA_VISIBLE_DEVICES`` at the ones it got.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import socket
 from collections.abc import Callable, Generator
@@ -39,7 +40,9 @@ def ensure_ray(address: str | None) -> bool:
         probe_address(address)
         kwargs = {"address": address}
     try:
-        context = ray.init(include_dashboard=False, log_to_driver=False, **kwargs)
+        context = ray.init(
+            include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING, **kwargs
+        )
     except Exception as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise StudyError(f"cannot reach Ray at {address!r}: {first}") from None

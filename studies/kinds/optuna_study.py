@@ -86,13 +86,18 @@ def load_study(spec: StudySpec, storage: Any, storage_url: str) -> optuna.Study:
     fingerprint = spec.fingerprint()
     metric = f"loss_{spec.loss}_ci_high"
     if spec.name not in names:
-        study = optuna.create_study(
-            study_name=spec.name,
-            storage=storage,
-            sampler=make_sampler(spec),
-            pruner=spec.make_pruner(),
-            direction="minimize",
-        )
+        verbosity = optuna.logging.get_verbosity()
+        optuna.logging.set_verbosity(optuna.logging.WARNING)  # no "A new study created" line
+        try:
+            study = optuna.create_study(
+                study_name=spec.name,
+                storage=storage,
+                sampler=make_sampler(spec),
+                pruner=spec.make_pruner(),
+                direction="minimize",
+            )
+        finally:
+            optuna.logging.set_verbosity(verbosity)
         _set_metric_name(study, metric)
         study.set_user_attr(FINGERPRINT_ATTR, fingerprint)
         study.set_user_attr("seeds", spec.seed_list)

@@ -470,4 +470,17 @@ CATALOGUE: dict[str, Entry] = {
 }
 
 
-__all__ = ["CATALOGUE", "SCALES", "Entry", "Scale"]
+def upstream(result_id: str) -> list[str]:
+    """Every ID that ``result_id`` builds on, directly or through another, in the order
+    they run (the farthest first)."""
+    found: list[str] = []
+    todo = list(CATALOGUE[result_id].after)
+    while todo:
+        nearer = todo.pop()
+        if nearer not in found:
+            found.insert(0, nearer)
+            todo += CATALOGUE[nearer].after
+    return found
+
+
+__all__ = ["CATALOGUE", "SCALES", "Entry", "Scale", "upstream"]

@@ -90,6 +90,12 @@ def test_table_5_2_at_smoke_scale_has_the_thesis_column_of_the_data(
         ),
         (["reproduce", "4.4", "--ray-address", "127.0.0.1:1"], "cannot be reached"),
         (["reproduce", "5.2", "--out", "a-file"], "a-file exists and is not a folder"),
+        (["reproduce", "5.2", "--out", ""], "argument --out: '' is empty; allowed: a path"),
+        # refused before the work (5.2 and 6.9 start no Ray: they would run to the end first)
+        (["reproduce", "6.9", "--out", "/proc/lander-out"], "--out: /proc/lander-out cannot be"),
+        (["reproduce", "5.2", "--out", "/proc/lander-out"], "allowed: a folder you can write"),
+        (["reproduce", "--scale", "smoke"], "--scale without an ID; allowed: lander reproduce ID"),
+        (["reproduce", "--out", "x"], "--out without an ID"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(
