@@ -100,7 +100,10 @@ class Bars:
         self.phase: str | None = None
 
     def __call__(self, p: Progress) -> None:
-        if p.phase != self.phase:
+        finished = 0 < p.total <= p.done
+        if p.phase != self.phase or self.bar is None:
+            if p.phase == self.phase and finished:
+                return  # its bar closed at 100 %: a repeated last report
             self.close()
             self.bar = tqdm(
                 total=p.total,
@@ -114,6 +117,8 @@ class Bars:
         self.bar.update(p.done - self.bar.n)
         if p.details:
             self.bar.set_postfix(dict(p.details))
+        if finished:  # closed now, not when the next phase starts (set-up may come first)
+            self.close()
 
     def close(self) -> None:
         if self.bar is not None:

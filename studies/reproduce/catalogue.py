@@ -21,6 +21,9 @@ from studies.reproduce.selection import RULES, Rule
 Scale = Literal["full", "reduced", "smoke"]
 SCALES: tuple[Scale, ...] = ("full", "reduced", "smoke")
 
+KDEMO_SWEEP = "lander sweep studies/specs/kdemo-grid.toml"
+"""Table 5.4's columns are points of this grid."""
+
 # Network cost relative to the reward-optimised set on the shaped state (budget.py's model:
 # weights x minibatch, 70 % of a step): area 0.93, raw-area 1.43, raw-reward 2.0, raw-reward
 # with Appendix A's 147 actions 2.48, raw-reward at k + k_demo = 104 1.77, pretraining 3.82.
@@ -106,6 +109,9 @@ def _search(
             f"The chosen trial is trained again on its seeds (one trial more than the "
             f"search) and every seed tested as in Table {after}; TPE takes over from random "
             "sampling after half the trials (at most the specs' 10).",
+            "Both searches use sampler seed 0 over the same space, so their random start-up "
+            "trials are the same configurations, scored by the two losses: what they then "
+            "choose differs by the loss, not by the draw (the thesis ran them separately).",
         ),
     )
 
@@ -250,18 +256,9 @@ CATALOGUE: dict[str, Entry] = {
             "5.4",
             "Table 5.4: DQN without and with demonstrations (k_demo = 0, 26), raw state",
             _scales(
-                tuple(
-                    dqn(
-                        f"lander sweep studies/specs/kdemo-grid.toml, k_demo = {k}",
-                        8,
-                        6000,
-                        5000,
-                        KDEMO,
-                    )
-                    for k in (0, 26, 52, 78, 104)
-                ),
-                tuple(dqn(f"kdemo-grid.toml, k_demo = {k}", 8, 2500, 5000, KDEMO) for k in (0, 26)),
-                tuple(dqn(f"kdemo-grid.toml, k_demo = {k}", 2, 3, 5, KDEMO) for k in (0, 26)),
+                tuple(dqn(f"{KDEMO_SWEEP}, k_demo = {k}", 8, 6000, 5000, KDEMO) for k in (0, 26)),
+                tuple(dqn(f"{KDEMO_SWEEP}, k_demo = {k}", 8, 2500, 5000, KDEMO) for k in (0, 26)),
+                tuple(dqn(f"{KDEMO_SWEEP}, k_demo = {k}", 2, 3, 5, KDEMO) for k in (0, 26)),
             ),
             {"k_demo = 0": RULES["last-100"], "k_demo = 26": RULES["last-100"]},
             after=("5.2",),
@@ -269,6 +266,9 @@ CATALOGUE: dict[str, Entry] = {
                 "Needs the raw-state demonstration file (lander demos --state raw).",
                 "Table 5.3 gives the reward-optimised set with k + k_demo = 104; "
                 "kdemo-grid.toml starts from the raw-reward preset.",
+                "The thesis trained k_demo = 0, 26, 52, 78 and 104 for its learning curves "
+                "(Figure 5.6); the table compares 0 and 26, the two trained here at every "
+                "scale (the spec's grid runs all five).",
             ),
         ),
         Entry(
@@ -332,21 +332,23 @@ CATALOGUE: dict[str, Entry] = {
             _scales(
                 (
                     eqlm(
-                        "lander sweep eqlm-grid.toml --refine P,I --extra-seeds 32",
+                        "lander sweep studies/specs/eqlm-grid.toml --refine P,I --extra-seeds 32",
                         (("seeds", 32), ("EQLM episodes", 500), ("test episodes", 500)),
                         32 * 1000,
                     ),
                 ),
                 (
                     eqlm(
-                        "reproduce-6-reduced.toml --refine P,I --extra-seeds 8",
+                        "lander sweep studies/specs/reproduce-6-reduced.toml "
+                        "--refine P,I --extra-seeds 8",
                         (("seeds", 8), ("EQLM episodes", 250), ("test episodes", 500)),
                         8 * 750,
                     ),
                 ),
                 (
                     eqlm(
-                        "reproduce-6-smoke.toml --refine P,I --extra-seeds 2",
+                        "lander sweep studies/specs/reproduce-6-smoke.toml "
+                        "--refine P,I --extra-seeds 2",
                         (("seeds", 2), ("EQLM episodes", 2), ("test episodes", 2)),
                         8,
                     ),
@@ -458,8 +460,17 @@ CATALOGUE: dict[str, Entry] = {
                         500,
                     ),
                 ),
-                (dqn("appendix-a.toml", 16, 1200, 5000, APPENDIX_A, 500),),
-                (dqn("appendix-a.toml", 2, 3, 5, APPENDIX_A, 500),),
+                (
+                    dqn(
+                        "lander sweep studies/specs/appendix-a.toml",
+                        16,
+                        1200,
+                        5000,
+                        APPENDIX_A,
+                        500,
+                    ),
+                ),
+                (dqn("lander sweep studies/specs/appendix-a.toml", 2, 3, 5, APPENDIX_A, 500),),
             ),
             {"": RULES["last-100"]},
             notes=(

@@ -113,13 +113,14 @@ class Grid:
     context: RunContext
     sizes: Sizes
 
-    def run(self, kind: Any) -> Any:
+    def run(self, kind: Any, stage: str) -> Any:
+        """Run (or resume) ``kind`` on the grid's experiment, its bars named ``stage``."""
         from studies.engine import Engine, SweepOptions
 
         options = SweepOptions(
             tracking_uri=self.uri, ray_address=self.context.ray_address, root=self.context.stores
         )
-        return Engine(kind, options).run(self.context.progress)
+        return Engine(kind, options).run(self.context.staged(stage))
 
     def _experiment(self) -> tuple[Any, Any]:
         """(an MlflowClient, the grid's experiment), after the grid has run."""
@@ -226,7 +227,7 @@ def _grid_cells(context: RunContext) -> tuple[Grid, pd.DataFrame]:
     from studies.kinds.eqlm_grid import GridKind
 
     grid = grid_of(context)
-    grid.run(GridKind(grid.spec))
+    grid.run(GridKind(grid.spec), "Table 6.2 grid")
     cells = grid.cells()
     return grid, cells[cells["seed"] < grid.spec.seeds]
 
@@ -237,7 +238,7 @@ def _refined(context: RunContext) -> tuple[Grid, tuple[int, int], pd.DataFrame]:
 
     grid, cells = _grid_cells(context)
     pair = choose_pair(front_of(cells))
-    grid.run(GridKind(grid.spec, pair, grid.sizes.extra_seeds))
+    grid.run(GridKind(grid.spec, pair, grid.sizes.extra_seeds), "Table 6.3 seeds")
     all_cells = grid.cells()
     mine = all_cells[
         (all_cells["pretrain"] == pair[0])
@@ -385,7 +386,7 @@ def _flights(context: RunContext, table: str) -> tuple[Grid, Cell, dict[str, pd.
                 (env, z.open_loop_repeats, fresh_seed(k, 2)),
             )
     keyed = {f"{table}/{key}": flight for key, flight in flights.items()}
-    frames = grid.run(FlightsKind(grid.spec.name, keyed))
+    frames = grid.run(FlightsKind(grid.spec.name, keyed), f"Table {table}")
     return grid, cell, {key: frames[f"{table}/{key}"] for key in flights}
 
 
@@ -519,7 +520,7 @@ def _changed(context: RunContext, table: str) -> tuple[Grid, Cell, dict[str, pd.
         z.changed_test_episodes,
         z.changed_open_loop,
     )
-    frames = grid.run(kind)
+    frames = grid.run(kind, f"Table {table}")
     return grid, cell, frames
 
 

@@ -58,6 +58,9 @@ CLAUSES = (
 and order (each a verbatim part of the data's ``statement``)."""
 HALF_DECADE = math.sqrt(10.0)
 """What "much further" and "about tenfold" allow: half an order of magnitude."""
+MORE_FLUCTUATION = 1.25
+"""What "fluctuates more" asks: a quarter more than each RMSprop curve (a closer pair is
+a tie, not a claim that holds)."""
 
 
 def rmsprop_method(lr: float) -> str:
@@ -225,7 +228,8 @@ def run_table_6_9(context: RunContext) -> Reproduction:
         "is the population std.",
         f"The thesis's rows ran in TensorFlow (float32 by default): {pc} an i7-4790 at "
         "3.6 GHz; the Jetson Nano rows have no counterpart here. The check column "
-        "compares two different machines: a flag says this host is faster or slower.",
+        "compares two different machines: a flag says only that this host's mean lies "
+        "outside the thesis PC's min-max.",
         "Nothing is trained: no Ray, MLflow or stores; rerunning it times it again.",
     )
     budget = f"{n} timed EQLM updates after {warmup} warm-up updates, k = {k}, one agent"
@@ -412,8 +416,8 @@ def check_claims(curves: Mapping[str, Curve]) -> tuple[str, str, str, str]:
         One ``yes: ...`` or ``no: ...`` per clause of :data:`CLAUSES`: EQLM moves
         much further (half a decade or more) than RMSprop at both rates; the tenfold rate
         gives about tenfold the change (within half a decade of x10); RMSprop at the high
-        rate stays well below EQLM; EQLM's curve fluctuates more
-        (:attr:`Curve.fluctuation`, scale-free).
+        rate stays well below EQLM; EQLM's curve fluctuates more, by
+        :data:`MORE_FLUCTUATION` at least (:attr:`Curve.fluctuation`, scale-free).
     """
     eqlm = curves[EQLM]
     low, high = (curves[rmsprop_method(lr)] for lr in sorted(LEARNING_RATES))
@@ -440,7 +444,7 @@ def check_claims(curves: Mapping[str, Curve]) -> tuple[str, str, str, str]:
     )
     f_e, f_lo, f_hi = eqlm.fluctuation, low.fluctuation, high.fluctuation
     fluctuates = verdict(
-        f_e > f_lo and f_e > f_hi,
+        f_e >= MORE_FLUCTUATION * f_lo and f_e >= MORE_FLUCTUATION * f_hi,
         f"fluctuation {format_value(f_e)} vs {format_value(f_lo)} at {lo_lr} and "
         f"{format_value(f_hi)} at {hi_lr}",
     )
@@ -535,10 +539,12 @@ def run_figure_6_10(context: RunContext) -> FigureReproduction:
         "tenfold = within half a decade of x10, both after the last update; fluctuation = "
         "the std over the steps of the plotted curve's change per update, divided by its "
         "mean absolute change (scale-free: EQLM moving further does not by itself make it "
-        "fluctuate more). Mean update size: ||beta_t - beta_{t-1}||; updates moving back: "
+        f"fluctuate more), more = at least x{MORE_FLUCTUATION:g} each RMSprop curve's. Mean "
+        "update size: ||beta_t - beta_{t-1}||; updates moving back: "
         "the share of updates after which a run's distance from beta_0 fell.",
-        f"Curves (log scale, mean +- std over the runs): {png}, the only file written "
-        "besides this one.",
+        "Curves (log scale, mean +- std over the runs): "
+        f"{png.relative_to(context.stores.parent.parent)} beside this file, the only file "
+        "written besides this one.",
         "Nothing is trained: no Ray, MLflow or Optuna; rerunning it recomputes it.",
     )
     budget = (

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from studies.kind import Progress, ProgressFn
@@ -48,6 +48,22 @@ class RunContext:
         """Tell the progress callback, if any."""
         if self.progress is not None:
             self.progress(Progress(phase, done, total, unit))
+
+    def staged(self, stage: str) -> ProgressFn | None:
+        """The progress callback for one stage of a result's work: its bars are named
+        ``STAGE: PHASE`` and start afresh (a result that runs several studies one after
+        another shows one bar each). The engine's ``best`` is left out: a reproduction's
+        study mixes columns that its table scores by different rules."""
+        progress = self.progress
+        if progress is None:
+            return None
+
+        def staged(p: Progress) -> None:
+            details = {k: v for k, v in p.details.items() if k != "best"}
+            label = f"{stage}: {p.label or p.phase}" if stage else p.label
+            progress(replace(p, phase=f"{stage}/{p.phase}", label=label, details=details))
+
+        return staged
 
 
 Runner = Callable[[RunContext], Reproduction]

@@ -16,7 +16,12 @@ from studies.reproduce.catalogue import CATALOGUE, SCALES
 from studies.reproduce.demonstrations import run_table_5_2
 from studies.reproduce.provenance import git_commit, machine_description
 from studies.reproduce.result import Reproduction, RunContext, Runner
-from studies.reproduce.table import Provenance, comparison_markdown, figure_markdown
+from studies.reproduce.table import (
+    Provenance,
+    comparison_markdown,
+    figure_markdown,
+    scale_suffix,
+)
 from studies.reproduce.thesis import thesis_data
 
 RUNNERS: dict[str, Runner] = {
@@ -100,7 +105,8 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
     if result.heading is not None:  # a section of its own that shows another table's tests
         _, body = text.split("\n", 1)
         tested = f"The chosen agents tested, beside the thesis's Table {table.id}:"
-        text = f"## {result.heading}\n\n{result.preamble}\n\n{tested}\n{body}"
+        heading = f"{result.heading}{scale_suffix(context.scale)}"
+        text = f"## {heading}\n\n{result.preamble}\n\n{tested}\n{body}"
     return text, result
 
 

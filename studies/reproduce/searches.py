@@ -12,6 +12,7 @@ chosen agents' tests beside the thesis's agents.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from studies.reproduce.catalogue import CATALOGUE
@@ -81,15 +82,16 @@ def _options(context: RunContext) -> Any:
     )
 
 
-def _run(context: RunContext, spec_data: dict[str, Any], source: str) -> Any:
-    """Run (or resume) one spec in the scale's stores; the study's spec back."""
+def _run(context: RunContext, spec_data: dict[str, Any], source: str, stage: str) -> Any:
+    """Run (or resume) one spec in the scale's stores, its bars named ``stage``; the
+    study's spec back."""
     from studies.engine import StudyDriver
     from studies.spec import parse_spec
 
     spec = parse_spec(spec_data, source)
     driver = StudyDriver(spec, _options(context))
     if not driver.trials.nothing_to_run():
-        driver.run(context.progress)
+        driver.run(context.staged(stage))
     return spec
 
 
@@ -183,7 +185,8 @@ def search_runner(result_id: str) -> Runner:
         notes = []
         for search in searches:
             searched = search_spec(result_id, search, context.scale)
-            spec = _run(context, searched, search.spec)
+            name = Path(search.spec).stem
+            spec = _run(context, searched, search.spec, f"{name} search")
             params, loss, number = _best_params(spec, options.storage)
             agent, env = spec.configs(params)
             chosen[search.key] = {**agent.to_dict(), "tmax_xy_n": env.tmax_xy_n}
@@ -198,7 +201,7 @@ def search_runner(result_id: str) -> Runner:
             retrain.pop("search_space", None)
             retrain.pop("n_trials", None)
             retrain.pop("sampler", None)
-            tested = _run(context, retrain, f"{search.spec} (chosen trial)")
+            tested = _run(context, retrain, f"{search.spec} (chosen trial)", f"{name} chosen trial")
             (trained,) = read_trials(options.tracking_uri, tested.name).values()
             rule = RULES[search.loss]
             best, rows = column_rows(search.column, rule, trained)

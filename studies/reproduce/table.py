@@ -59,8 +59,14 @@ class Provenance:
     wall_time_s: float
     machine: str
     continued: bool = False
-    """The command found work stored by earlier commands and went on from it (so its wall
-    time is not the whole work's)."""
+    """The command found work stored by earlier commands, which it read back or went on
+    from (so its wall time is not the whole work's)."""
+
+
+def scale_suffix(scale: str) -> str:
+    """What a section's heading adds for its scale: nothing at the thesis's budget, else
+    ``, reduced scale`` (so that a smaller run never reads as the thesis's)."""
+    return "" if scale == "full" else f", {scale} scale"
 
 
 def format_value(value: float) -> str:
@@ -206,7 +212,8 @@ def comparison_markdown(
         tested = f"thesis test episodes: {tested}"
     else:
         tested = f"thesis test episodes: {episodes}" if episodes else ""
-    lines = [f"## Table {table.id} (thesis §{table.section})", "", table.caption + "."]
+    heading = f"## Table {table.id} (thesis §{table.section}){scale_suffix(provenance.scale)}"
+    lines = [heading, "", table.caption + "."]
     if tested:
         lines += ["", tested]
     lines += [""]
@@ -235,7 +242,7 @@ def _provenance_lines(p: Provenance) -> list[str]:
         f"- seeds: {p.seeds}",
         f"- wall time: {p.wall_time_s:.1f} s"
         + (
-            " (this command's; it continued work that earlier commands stored)"
+            " (this command's; its stores held earlier commands' work, read back or continued)"
             if p.continued
             else ""
         ),
@@ -284,7 +291,8 @@ def figure_markdown(
     """The markdown section of one figure: heading, the thesis's statement, our grid, each
     clause of the statement beside our verdicts, notes, the provenance.
     """
-    lines = [f"## Figure {figure.id} (thesis §{figure.section})", "", figure.caption + "."]
+    heading = f"## Figure {figure.id} (thesis §{figure.section}){scale_suffix(provenance.scale)}"
+    lines = [heading, "", figure.caption + "."]
     lines += ["", "The thesis gives no numbers; it states:", "", f"> {figure.statement}", ""]
     lines += ["Ours:", "", _line(ours.head), "|" + "---|" * len(ours.head)]
     lines += [_line(r) for r in ours.rows]
@@ -307,4 +315,5 @@ __all__ = [
     "figure_markdown",
     "format_thesis",
     "format_value",
+    "scale_suffix",
 ]

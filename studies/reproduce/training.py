@@ -149,7 +149,7 @@ def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
     )
     driver = StudyDriver(spec, options)
     if not driver.trials.nothing_to_run():
-        driver.run(context.progress)
+        driver.run(context.staged(f"Table {setup.result_id}"))
     by_value = read_trials(default_tracking_uri(root), spec.name, setup.key)
     missing = [c for c, v in setup.columns.items() if str(v) not in by_value]
     if missing:

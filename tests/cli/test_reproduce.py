@@ -52,7 +52,7 @@ def test_table_5_2_at_smoke_scale_has_the_thesis_column_of_the_data(
     assert result.code == 0, result.err
     written = (out / "table_5.2.md").read_text()
     assert written in result.out
-    assert written.startswith("## Table 5.2 (thesis §5.4.2)\n")
+    assert written.startswith("## Table 5.2 (thesis §5.4.2), smoke scale\n")
     assert "- scale: smoke (3 of the 33 initial conditions of §5.4.1)" in written
     grid, text_grid = _grids(written)
     assert grid[0] == ["metric", "source", "mean", "min", "max", "std", "check"]

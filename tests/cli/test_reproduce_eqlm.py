@@ -53,7 +53,7 @@ def test_each_table_has_the_thesis_rows_of_the_data_and_ours(
 ) -> None:
     written = _reproduce(result_id, out, capsys)
     table = thesis_data().table(result_id)
-    assert written.startswith(f"## Table {result_id} (thesis §{table.section})\n")
+    assert written.startswith(f"## Table {result_id} (thesis §{table.section}), smoke scale\n")
     assert "- scale: smoke (" in written
     grids = _grids(written)
     stats = list(table.statistics)

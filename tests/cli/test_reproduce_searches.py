@@ -29,7 +29,8 @@ def test_a_search_table_at_smoke_scale(
     written = (out / f"table_{result_id}.md").read_text()
     assert written in result.out
     hp = thesis_data().hyperparameter_table(result_id)
-    assert written.startswith(f"## Table {result_id} (thesis §{hp.section})\n\n{hp.caption}.\n")
+    heading = f"## Table {result_id} (thesis §{hp.section}), smoke scale"
+    assert written.startswith(f"{heading}\n\n{hp.caption}.\n")
     assert f"The chosen agents tested, beside the thesis's Table {tested_as}:" in written
     choices = _grids(written)[0]
     labels = [f"{s.label}: {side}" for s in hp.sets.values() for side in ("thesis", "ours")]

@@ -22,7 +22,7 @@ def test_table_6_9_at_smoke_scale_sets_this_host_beside_the_thesis_pc(
     assert result.code == 0, result.err
     written = (out / "table_6.9.md").read_text()
     assert written in result.out
-    assert written.startswith("## Table 6.9 (thesis §6.3.5)\n")
+    assert written.startswith("## Table 6.9 (thesis §6.3.5), smoke scale\n")
     n = CATALOGUE["6.9"].work["smoke"][0].count("updates")
     assert f"- scale: smoke ({n} timed EQLM updates after " in written
     (grid,) = _grids(written)
@@ -55,7 +55,7 @@ def test_figure_6_10_at_smoke_scale_checks_each_claim_of_the_thesis(
     assert result.code == 0, result.err
     written = (out / "figure_6.10.md").read_text()
     assert written in result.out
-    assert written.startswith("## Figure 6.10 (thesis §6.3.4)\n")
+    assert written.startswith("## Figure 6.10 (thesis §6.3.4), smoke scale\n")
     figure = thesis_data().figure("6.10")
     assert f"\n> {figure.statement}\n" in written
     ours, claims = _grids(written)

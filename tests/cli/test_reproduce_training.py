@@ -100,6 +100,7 @@ def test_smoke_scale_writes_the_table_beside_the_thesis(
         stdout = result.out
     written = (out / f"table_{result_id}.md").read_text()
     assert written in stdout
+    assert written.split("\n", 1)[0].endswith("), smoke scale")
     assert written.startswith(f"## Table {result_id} (thesis §")
     _check_table(result_id, written, seeds)
     assert f"- seeds: 0-{seeds - 1}" in written
@@ -138,7 +139,7 @@ def test_a_rerun_trains_nothing_and_gives_the_same_numbers(
     (again_time,) = [line for line in again.splitlines() if line.startswith("- wall time:")]
     assert "continued" not in first_time
     assert again_time.endswith(
-        " s (this command's; it continued work that earlier commands stored)"
+        " s (this command's; its stores held earlier commands' work, read back or continued)"
     )
 
 

@@ -64,7 +64,7 @@ def test_the_rebuilt_agent_flies_its_grid_cell_exactly(tmp_path: Path) -> None:
 
     grid = grid_of(RunContext("smoke", tmp_path / "stores"))
     assert grid.spec.cells_per_task > 1
-    grid.run(GridKind(grid.spec))
+    grid.run(GridKind(grid.spec), "grid")
     cells = grid.cells()
     seeds, runs = grid.seeds(), grid.pretrain_runs()
     for p, i, s in [(0, 1, 1), (1, 0, 0)]:

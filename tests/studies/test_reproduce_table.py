@@ -77,7 +77,7 @@ def test_a_table_with_columns_text_rows_and_checks() -> None:
         Measured("landed", {"count": 17}, pooled, "a"),
     ]
     expected = """\
-## Table 9.1 (thesis §9.2.3)
+## Table 9.1 (thesis §9.2.3), smoke scale
 
 A made-up table of two agents.
 
@@ -135,7 +135,7 @@ def test_a_column_only_we_have_follows_the_thesis_columns() -> None:
         Measured("update_duration_ms", {"mean": 0.61, "max": 1.25, "min": 0.5}, column="this host"),
     ]
     expected = """\
-## Table 9.1 (thesis §9.2.3)
+## Table 9.1 (thesis §9.2.3), smoke scale
 
 A made-up table of two agents.
 

@@ -125,7 +125,9 @@ def test_a_smooth_eqlm_does_not_fluctuate_more_however_far_it_moves() -> None:
 
 
 @pytest.mark.parametrize(
-    ("low_swing", "high_swing", "holds"), [(0.2, 0.6, "no"), (0.6, 0.2, "no"), (0.2, 0.3, "yes")]
+    ("low_swing", "high_swing", "holds"),
+    # EQLM swings 0.4: more means at least a quarter more than each (0.35 is a near tie)
+    [(0.2, 0.6, "no"), (0.6, 0.2, "no"), (0.2, 0.3, "yes"), (0.2, 0.35, "no"), (0.35, 0.2, "no")],
 )
 def test_eqlm_must_fluctuate_more_than_both_rates(
     low_swing: float, high_swing: float, holds: str
@@ -193,7 +195,7 @@ def test_figure_markdown_on_made_up_inputs() -> None:
     )
     provenance = Provenance("lander reproduce 9.9", "abc", "smoke", "0-1", "2 runs", 1.25, "CPU")
     expected = """\
-## Figure 9.9 (thesis §9.1.2)
+## Figure 9.9 (thesis §9.1.2), smoke scale
 
 A made-up figure of two methods.
 

@@ -1,0 +1,43 @@
+"""The CLI's progress bars: one per phase, closed when it reaches its total; a
+reproduction's stages name their bars."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cli.sweep import Bars
+from studies.kind import Progress
+from studies.reproduce.result import RunContext
+
+
+def test_a_finished_phase_closes_its_bar_at_once(capsys: pytest.CaptureFixture[str]) -> None:
+    bars = Bars()
+    bars(Progress("demonstrations", 1, 3, "trajectory"))
+    bars(Progress("demonstrations", 3, 3, "trajectory"))
+    shown = capsys.readouterr().err
+    # closed at 100 %: the line is ended before any set-up that follows logs anything
+    assert "demonstrations: 100%" in shown and shown.endswith("\n")
+    bars(Progress("demonstrations", 3, 3, "trajectory"))  # a repeated last report
+    assert capsys.readouterr().err == ""
+    bars(Progress("cells", 0, 4, "cell"))
+    assert "cells:   0%" in capsys.readouterr().err
+    bars.close()
+
+
+def test_each_stage_of_a_reproduction_has_its_own_named_bar(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    bars = Bars()
+    context = RunContext("smoke", tmp_path, progress=bars)
+    search, retrain = context.staged("area search"), context.staged("area chosen trial")
+    assert search is not None and retrain is not None
+    search(Progress("sweep", 1, 2, "trial", details={"best": "3.5", "running": "1"}))
+    retrain(Progress("sweep", 0, 1, "trial"))
+    bars.close()
+    shown = capsys.readouterr().err
+    assert "area search: sweep:  50%" in shown
+    assert "area chosen trial: sweep:   0%" in shown  # a new bar, not the search's at 0/1
+    assert "running=1" in shown
+    assert "best=" not in shown  # a reproduction's columns are scored by different rules
