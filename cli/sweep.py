@@ -169,6 +169,13 @@ def run(args: argparse.Namespace) -> int:
             "nothing to run (raise --n-trials to run more)"
         )
         return 0
+    assert trials.study is not None
+    if trials.study.get_trials(deepcopy=False):
+        print(
+            f"study {spec.name!r}: resuming with {trials.counted()} of {trials.n_trials} "
+            "trials counted",
+            file=sys.stderr,
+        )
     bars = Bars()
     try:
         summary = driver.run(bars)
@@ -270,6 +277,13 @@ def _run_pbt(args: argparse.Namespace, spec: StudySpec, storage: str, tracking: 
     if kind.nothing_to_run():
         print(f"population {spec.name!r}: every member is trained; nothing to run")
         return 0
+    if kind.recorded():
+        assert spec.pbt is not None
+        print(
+            f"population {spec.name!r}: resuming with {kind.unfinished()} of "
+            f"{spec.pbt.population} members unfinished (Tune restores their checkpoints)",
+            file=sys.stderr,
+        )
     bars = Bars()
     try:
         summary = engine.run(bars)

@@ -106,6 +106,10 @@ class PBTKind(ExternalKind):
     def _runs(self) -> dict[int, Any]:
         return member_runs(self.ctx.client, self.experiment.id, self.spec)
 
+    def recorded(self) -> int:
+        """Members with a parent run: an earlier driver started them (0: a new population)."""
+        return len(self._runs())
+
     def unfinished(self) -> int:
         """Members whose parent run has not ended."""
         assert self.spec.pbt is not None

@@ -249,6 +249,7 @@ def test_a_stopped_and_a_killed_population_resume_to_the_uninterrupted_end(tmp_p
         commands[name] = [str(LANDER), "sweep", str(spec), "--root", str(root)]
     whole = subprocess.run(commands["pbt-whole"], capture_output=True, text=True, env=env)
     assert whole.returncode == 0, whole.stderr[-3000:]
+    assert "resuming" not in whole.stderr  # a new population
     reference = _outcome(root, "pbt-whole")
     assert sum(len(o[3]) for o in reference.values()) == 4  # one clone at each of 2, 4, 6, 8
 
@@ -268,6 +269,8 @@ def test_a_stopped_and_a_killed_population_resume_to_the_uninterrupted_end(tmp_p
     assert first >= reached, (first, reached)
     again = subprocess.run(command, capture_output=True, text=True, env=env, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
+    resuming = "population 'pbt-stopped': resuming with 3 of 3 members unfinished"
+    assert resuming in again.stderr, again.stderr[:300]
     assert "population 'pbt-stopped': 3 of 3 members" in again.stdout
     # Tune restored the same trials (no new population), and every member ended as in the
     # run without a stop

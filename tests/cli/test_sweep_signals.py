@@ -166,6 +166,7 @@ def test_sigterm_marks_the_running_trial_interrupted_and_a_rerun_resumes(tmp_pat
             proc.wait()
     assert proc.returncode == 130, err[-3000:]
     assert "SIGTERM received" not in err and "Traceback" not in err
+    assert "resuming" not in err  # a new study
     assert err.strip().splitlines()[-1] == (
         "lander sweep: interrupted; 1 running trials marked interrupted and re-queued; "
         "run the same command to resume"
@@ -182,6 +183,8 @@ def test_sigterm_marks_the_running_trial_interrupted_and_a_rerun_resumes(tmp_pat
     # The same command again finishes the study: one counted trial, the retried one.
     again = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
+    # it says that it resumes, and from where (the interrupted trial does not count)
+    assert again.stderr.startswith("study 'sigterm': resuming with 0 of "), again.stderr[:300]
     after = _study(tmp_path, "sigterm").trials
     complete = [t for t in after if t.state == TrialState.COMPLETE]
     assert len(complete) == 1 and complete[0].user_attrs.get("retry_of") == running[0]
