@@ -110,6 +110,8 @@ progress bars; their warnings and errors still show."""
 
 
 def _quiet_library_logs() -> None:
+    # MLflow's per-download bar would print between ours (read at each download)
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
     for name in QUIET_LOGGERS:
         logger = logging.getLogger(name)
         if logger.getEffectiveLevel() < logging.WARNING:

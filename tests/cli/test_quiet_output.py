@@ -14,7 +14,7 @@ LANDER = Path(sys.executable).parent / "lander"
 SPEC = Path(__file__).parent / "specs" / "b-tpe-tiny.toml"
 LIBRARY_INFO = re.compile(
     r"INFO mlflow|INFO alembic|\[I \d{4}-\d\d-\d\d [\d:,.]+\]|INFO worker\.py|"
-    r"Started a local Ray instance|Creating initial MLflow database tables"
+    r"Started a local Ray instance|Creating initial MLflow database tables|Downloading artifacts"
 )
 
 
