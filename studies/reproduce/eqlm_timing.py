@@ -234,7 +234,7 @@ def run_table_6_9(context: RunContext) -> Reproduction:
     )
     budget = f"{n} timed EQLM updates after {warmup} warm-up updates, k = {k}, one agent"
     seeds = f"{SEED} (network and memory; the cost does not depend on them)"
-    return Reproduction("6.9", measured, seeds, budget, notes)
+    return Reproduction("6.9", measured, seeds, budget, notes, stored=False)
 
 
 # ------------------------------------------------------------------------ Figure 6.10
@@ -553,7 +553,13 @@ def run_figure_6_10(context: RunContext) -> FigureReproduction:
     )
     seeds = f"runs 0-{runs - 1} (network and data of run r from [{SEED}, r])"
     return FigureReproduction(
-        "6.10", (), seeds, budget, notes, figure=figure_comparison(curves, figure.statement)
+        "6.10",
+        (),
+        seeds,
+        budget,
+        notes,
+        stored=False,
+        figure=figure_comparison(curves, figure.statement),
     )
 
 

@@ -28,6 +28,9 @@ class Reproduction:
     heading: str | None = None
     """The section's heading, when the section is not ``table_id``'s own (Table 4.3's
     section shows the chosen agents' tests beside Table 4.4)."""
+    stored: bool = True
+    """Its work is kept in the stores and read back by a rerun (False: computed afresh
+    each time, as a timing)."""
 
 
 @dataclass(frozen=True)

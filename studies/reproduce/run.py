@@ -93,7 +93,7 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
         budget=result.budget,
         wall_time_s=time.perf_counter() - started,
         machine=machine_description(),
-        continued=continued,
+        continued=continued and result.stored,
     )
     if is_figure(result.table_id):
         if not isinstance(result, eqlm_timing.FigureReproduction):

@@ -70,3 +70,9 @@ def test_figure_6_10_at_smoke_scale_checks_each_claim_of_the_thesis(
         assert all(v.startswith(("yes: ", "no: ")) for v in row[1:]), row
     assert f"{work.count('runs')} runs x {steps} updates" in written
     assert (out / "stores" / "smoke" / "figure_6.10.png").stat().st_size > 0
+    assert "stores/smoke/figure_6.10.png beside this file" in written
+    # a rerun computes it afresh: its wall time is the whole work's, whatever the stores hold
+    again = run_main(["reproduce", "6.10", "--scale", "smoke", "--out", str(out)], capsys)
+    assert again.code == 0, again.err
+    (wall,) = [line for line in again.out.splitlines() if line.startswith("- wall time:")]
+    assert wall.endswith(" s"), wall
