@@ -308,6 +308,22 @@ def _pooled(cells: pd.DataFrame, column: str) -> list[Measured]:
     ]
 
 
+def touchdowns(what: str, frame: pd.DataFrame) -> str:
+    """How many of ``frame``'s test episodes touched down and how many the time limit ended
+    in flight (where the terminal state is then taken): one row per episode (``landed``,
+    ``truncated``), or one per grid cell with its counts (and ``episodes``)."""
+    if "episodes" in frame:  # grid cells: test counts
+        total, landed, cut = (int(frame[c].sum()) for c in ("episodes", "landed", "truncated"))
+    else:
+        total = len(frame)
+        landed = int(frame["landed"].astype(bool).sum())
+        cut = int(frame["truncated"].astype(bool).sum())
+    return (
+        f"{what}: {landed} of {total} test episodes touched down and {cut} ended at the time "
+        "limit still in flight, their terminal state taken there."
+    )
+
+
 def _grid_budget(grid: Grid) -> str:
     s = grid.spec
     return (
@@ -335,6 +351,7 @@ def run_table_6_2(context: RunContext) -> Reproduction:
         f"Carried on (Table 6.3): pretraining run {pair[0]}, init {pair[1]}, the pair with "
         "the most front members (ties: its member's lowest mean z-velocity).",
         "Run numbers are arbitrary, as in the thesis: our rows are not the thesis's agents.",
+        touchdowns(f"The {len(cells)} agents", cells),
     )
     seeds = (
         f"pretraining runs 0-{s.pretrain.runs - 1}, inits 0-{s.inits - 1}, "
@@ -358,6 +375,7 @@ def run_table_6_3(context: RunContext) -> Reproduction:
         f"{first}-{last}, the grid's own seeds left out as the thesis's 32 were new ones.",
         f"Carried on (Tables 6.4-6.8): seed {chosen}, the front member with the lowest mean "
         "z-velocity.",
+        touchdowns(f"The {len(seeds)} seeds", seeds),
     )
     g = grid.spec
     episodes = f"{g.eqlm_episodes} EQLM + {g.test_episodes} test episodes"
@@ -444,6 +462,8 @@ def run_table_6_4(context: RunContext) -> Reproduction:
         "with online updates (k = 40, n_step = 4); the pretrained networks fly the same "
         "episodes with fixed weights.",
         "Fresh test episodes, not those the Pareto selection saw.",
+        touchdowns(f"The {runs} pretrained networks", pretrained),
+        touchdowns("The EQLM agent", eqlm),
     )
     seeds = f"pre {p}, init {cell[1]}, seed {cell[2]}; pretraining runs 0-{runs - 1}"
     return Reproduction("6.4", tuple(measured), seeds, f"{n} test episodes per agent", notes)
@@ -502,6 +522,7 @@ def run_table_6_5(context: RunContext) -> Reproduction:
         f"{_unsolved(descent)} hand-overs found no plan and fell freely.",
         f"Open loop: the optimal plan from each of {n_ics} initial states of §5.4.1, flown "
         f"{z.open_loop_repeats} time(s) with fresh disturbances; {failed} plans not found.",
+        touchdowns("The EQLM agent (an episode that reaches 10 m hands over)", descent),
     )
     seeds = f"pre {cell[0]}, init {cell[1]}, seed {cell[2]}"
     budget = f"{z.test_episodes} test episodes; {n_ics} x {z.open_loop_repeats} open-loop flights"
@@ -548,6 +569,8 @@ def run_table_6_7(context: RunContext) -> Reproduction:
         "update seeds in the changed environment of Table 6.6 (N(-500, 100) N "
         "disturbances): tested without further updates (offline), or after "
         f"N_ep = {2**z.changed_exponent} online training episodes, testing with updates (online).",
+        touchdowns("Offline", offline),
+        touchdowns("Online", online),
     )
     seeds = f"{_chosen_label(cell)[6:]}; changed-environment seeds 0-{z.changed_seeds - 1}"
     return Reproduction("6.7", tuple(measured), seeds, _changed_budget(z), notes)
@@ -570,6 +593,7 @@ def run_table_6_8(context: RunContext) -> Reproduction:
         "plan and fell freely.",
         f"Open loop: {z.changed_open_loop} optimal plans from Table 6.6's initial-state "
         f"distribution, flown with its disturbances; {failed} plans not found.",
+        touchdowns("The EQLM agents (an episode that reaches 10 m hands over)", online),
     )
     seeds = f"{_chosen_label(cell)[6:]}; changed-environment seeds 0-{z.changed_seeds - 1}"
     budget = f"{_changed_budget(z)}; {z.changed_open_loop} open-loop flights"

@@ -6,6 +6,7 @@ The IDs share one folder, as a user's would: 6.3 continues 6.2's grid, 6.4 tests
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -79,6 +80,15 @@ def test_each_table_has_the_thesis_rows_of_the_data_and_ours(
     else:
         # every thesis column has our rows for every metric
         assert {(a, m) for a, m, _ in ours} >= set(thesis)
+    # every table says how many of its agents' test episodes touched down (the terminal
+    # state of one the time limit ended is not a landing): 6.4 and 6.7 have two groups
+    said = re.findall(
+        r"^- [^\n]*: (\d+) of (\d+) test episodes touched down and (\d+) ended at the time limit",
+        written,
+        re.MULTILINE,
+    )
+    assert len(said) == (2 if result_id in ("6.4", "6.7") else 1), said
+    assert all(int(landed) + int(cut) <= int(total) for landed, total, cut in said)
     if table.text:
         text = grids[1]
         assert text[0] == ["agent", "quantity", "source", "value"]

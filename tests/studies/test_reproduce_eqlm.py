@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from lander.vocabulary import TERMINAL_METRICS, XY_POSITION
-from studies.reproduce.eqlm_tables import choose_pair, choose_seed, episode_rows
+from studies.reproduce.eqlm_tables import choose_pair, choose_seed, episode_rows, touchdowns
 
 Z = "mean_z_velocity_mps"
 
@@ -49,6 +49,19 @@ def test_rows_of_several_update_seeds_carry_the_interval_of_their_means() -> Non
     # a frame without update seeds (open-loop flights) has no interval
     alone = episode_rows(frame.drop(columns="agent"), "open loop", "ours")
     assert all(r.ci is None for r in alone)
+
+
+def test_touchdowns_count_episodes_and_grid_cells() -> None:
+    landed, truncated = [True, False, False, True, False], [False, True, True, False, False]
+    episodes = pd.DataFrame({"landed": landed, "truncated": truncated})
+    assert touchdowns("Offline", episodes) == (
+        "Offline: 2 of 5 test episodes touched down and 2 ended at the time limit still in "
+        "flight, their terminal state taken there."
+    )
+    cells = pd.DataFrame({"episodes": [500, 500], "landed": [3, 0], "truncated": [497, 500]})
+    assert touchdowns("The 2 agents", cells).startswith(
+        "The 2 agents: 3 of 1000 test episodes touched down and 997 ended at the time limit"
+    )
 
 
 @pytest.mark.slow  # a smoke grid and two flights: about 35 s on 2 busy cores
