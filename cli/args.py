@@ -56,11 +56,11 @@ def _path(text: str) -> Path:
     return Path(text)
 
 
-def _check_parents(text: str, path: Path) -> Path:
-    """The nearest existing ancestor of ``path`` must be a folder (missing ones are made)
-    that this user can write into: probed by making and removing an empty folder there,
-    so that a refusal comes now rather than after the work."""
-    folder = path.resolve()
+def _check_parents(text: str, path: Path, *, folder: Path | None = None) -> Path:
+    """The nearest existing ancestor of ``folder`` (``path`` unless given) must be a folder
+    (missing ones are made) that this user can write into: probed by making and removing an
+    empty folder there, so that a refusal comes now rather than after the work."""
+    folder = (path if folder is None else folder).resolve()
     while not folder.exists():
         folder = folder.parent
     if not folder.is_dir():
@@ -99,7 +99,7 @@ def output_file(text: str) -> Path:
     path = _path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a folder; give a file name")
-    return _check_parents(text, path)
+    return _check_parents(text, path, folder=path.resolve().parent)  # the file may exist
 
 
 def markdown_file(text: str) -> Path:
