@@ -134,9 +134,10 @@ def eqlm_update(
             allocating new ones: for hundreds of agents P is hundreds of MB, and a fresh
             buffer per update costs more than the arithmetic.
         resymmetrise: set P to (P + P^T) / 2 after the downdate. On the CPU, P - W^T W
-            comes out exactly symmetric and this pass would double the memory traffic, so
-            the default (None) does it only on other devices, whose batched products do
-            not promise it.
+            comes out symmetric to within a unit or two in the last place (exactly with
+            MKL on an Intel Xeon, not on an AMD EPYC), and this pass would double the
+            memory traffic, so the default (None) does it only on other devices, whose
+            batched products promise less.
 
     Returns:
         (P_new, beta_new): new arrays (tensors for tensor inputs), or ``P`` and ``beta``
@@ -159,7 +160,8 @@ def eqlm_update(
         L = torch.where(ok, L, eye)  # failed agents: solve harmlessly, then zero below
         # G S G^T = (HP)^T S^-1 (HP) = W^T W with W = L^-1 H P: the downdate is a
         # product of a matrix with its own transpose, so P stays symmetric by
-        # construction, and P is read once and written once (what bounds 512 agents).
+        # construction up to the BLAS's rounding, and P is read once and written once
+        # (what bounds 512 agents).
         W = torch.where(ok, torch.linalg.solve_triangular(L, HP, upper=False), 0.0)
         Gt = torch.linalg.solve_triangular(L.transpose(1, 2), W, upper=True)  # S^-1 H P
         Wp = W.to(Pt.dtype)

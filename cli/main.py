@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
+import agents  # noqa: F401  (first: sets MKL's reproducibility mode before any arithmetic)
 from cli import (
     changed_env,
     dashboard,

@@ -105,8 +105,10 @@ def study(
     in_flight: int = 2,
 ) -> Work:
     """A TPE study: ``trials`` trials of ``seeds`` batched seeds, ``in_flight`` at once; then
-    the chosen trial's seeds tested."""
-    train = trials * seeds * episodes * 300.0 / dqn_steps_per_s(seeds, cost)
+    the chosen trial trained again on its own (the other cores idle meanwhile, so they are
+    counted) and its seeds tested."""
+    trial = seeds * episodes * 300.0 / dqn_steps_per_s(seeds, cost)
+    train = (trials + in_flight) * trial
     test = seeds * test_episodes * 300.0 / TEST_STEPS_PER_S
     counts = (
         ("trials", trials),

@@ -28,6 +28,9 @@ KDEMO_SWEEP = "lander sweep studies/specs/kdemo-grid.toml"
 # weights x minibatch, 70 % of a step): area 0.93, raw-area 1.43, raw-reward 2.0, raw-reward
 # with Appendix A's 147 actions 2.48, raw-reward at k + k_demo = 104 1.77, pretraining 3.82.
 AREA, RAW_AREA, RAW_REWARD, APPENDIX_A, KDEMO, PRETRAIN = 0.93, 1.43, 2.0, 2.48, 1.77, 3.82
+SEARCHED = 1.7
+"""A search trial's mean network: three layers uniform over 50-300 units and a minibatch
+uniform over 32-128 (the chapter-4 spaces) cost 1.7 on either state."""
 
 
 @dataclass(frozen=True)
@@ -88,14 +91,13 @@ def _search(
     table_id: str,
     title: str,
     specs: tuple[str, str],
-    costs: tuple[float, float],
     reduced_trials: int,
     after: str,
 ) -> Entry:
     def both(trials: int, seeds: int, episodes: int, test: int) -> tuple[Work, ...]:
         return tuple(
-            study(f"lander sweep studies/specs/{s}", trials, seeds, episodes, test, c)
-            for s, c in zip(specs, costs, strict=True)
+            study(f"lander sweep studies/specs/{s}", trials, seeds, episodes, test, SEARCHED)
+            for s in specs
         )
 
     return Entry(
@@ -108,7 +110,7 @@ def _search(
             "specs' 100 trials.",
             f"The chosen trial is trained again on its seeds (one trial more than the "
             f"search) and every seed tested as in Table {after}; TPE takes over from random "
-            "sampling after half the trials (at most the specs' 10).",
+            "sampling after half the trials (after the specs' 10 at full scale).",
             "Both searches use sampler seed 0 over the same space, so their random start-up "
             "trials are the same configurations, scored by the two losses: what they then "
             "choose differs by the loss, not by the draw (the thesis ran them separately).",
@@ -194,8 +196,7 @@ CATALOGUE: dict[str, Entry] = {
             "4.3",
             "Table 4.3: hyperparameters TPE chooses on the shaped state, both losses",
             ("ch4-shaped-area.toml", "ch4-shaped-reward.toml"),
-            (AREA, 1.0),
-            10,
+            6,
             "4.4",
         ),
         _chapter4(
@@ -227,8 +228,7 @@ CATALOGUE: dict[str, Entry] = {
             "4.6",
             "Table 4.6: hyperparameters TPE chooses on the raw state, both losses",
             ("ch4-raw-area.toml", "ch4-raw-reward.toml"),
-            (RAW_AREA, RAW_REWARD),
-            8,
+            6,
             "4.7",
         ),
         _chapter4(

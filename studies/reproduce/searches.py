@@ -116,10 +116,11 @@ def search_spec(result_id: str, search: Search, scale: str) -> dict[str, Any]:
             "checkpoint_every_steps": CHECKPOINT_EVERY_STEPS,
         },
     )
-    # at smoke scale every trial is a start-up trial; TPE needs at least one
+    # Random start-up trials: the spec's 10, or half the trials where there are fewer than
+    # 20, so that TPE chooses the rest (at smoke scale one random trial, one TPE's).
     sampler = dict(data.get("sampler", {}))
     sampler["n_startup_trials"] = min(
-        int(sampler.get("n_startup_trials", 10)), work.count("trials")
+        int(sampler.get("n_startup_trials", 10)), max(1, work.count("trials") // 2)
     )
     data["sampler"] = sampler
     return data

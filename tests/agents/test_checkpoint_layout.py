@@ -3,6 +3,8 @@ resumes to the numbers that version produced without the interruption.
 
 The fixture (tests/data/dqn_checkpoint_v1) was made at commit 866fcf4 by its
 ``make_fixture.py``: a run interrupted after 137 steps, and the same run uninterrupted.
+Rounding differs between CPUs, so on another CPU the old code's own resumption of that
+checkpoint was recorded (``expected.CPU.pt``); a run must match one file bit for bit.
 """
 
 from __future__ import annotations
@@ -18,20 +20,31 @@ from agents.dqn import CHECKPOINT_FIELDS, DQNTrainer, curve_frame
 FIXTURE = Path(__file__).parents[1] / "data" / "dqn_checkpoint_v1"
 
 
+def _mismatch(trainer: DQNTrainer, expected: dict) -> str | None:
+    try:
+        pd.testing.assert_frame_equal(
+            curve_frame(trainer.rows), curve_frame(expected["rows"]), check_exact=True
+        )
+    except AssertionError as exc:
+        return f"episode rows: {exc}"
+    for what in ("params", "target"):
+        mine = [t.detach() for t in getattr(trainer, what)]
+        if len(mine) != len(expected[what]) or not all(
+            torch.equal(a, b) for a, b in zip(mine, expected[what], strict=False)
+        ):
+            return f"{what} differ"
+    return None
+
+
 def test_an_old_checkpoint_resumes_to_the_old_numbers(tmp_path):
     shutil.copy(FIXTURE / "checkpoint.pt", tmp_path / "checkpoint.pt")
-    expected = torch.load(FIXTURE / "expected.pt", weights_only=True)
     trainer = DQNTrainer.load_checkpoint(tmp_path)
     assert trainer.global_step == 137 and trainer.seeds == [1, 2]
     assert trainer.config.hidden == (8, 6) and trainer.env_config.tmax_xy_n == 7000.0
     assert trainer.run()
-    pd.testing.assert_frame_equal(
-        curve_frame(trainer.rows), curve_frame(expected["rows"]), check_exact=True
-    )
-    for mine, old in zip(trainer.params, expected["params"], strict=True):
-        assert torch.equal(mine.detach(), old)
-    for mine, old in zip(trainer.target, expected["target"], strict=True):
-        assert torch.equal(mine, old)
+    files = sorted(FIXTURE.glob("expected*.pt"))
+    tried = {f.name: _mismatch(trainer, torch.load(f, weights_only=True)) for f in files}
+    assert len(tried) >= 2 and None in tried.values(), tried
 
 
 def test_a_checkpoint_is_written_in_the_old_layout(tmp_path):

@@ -2,7 +2,9 @@
 
 The fixture (tests/data/dqn_regression_v1) was made at commit 3578ef2 by its
 ``make_fixture.py``, before the step was made faster: episode rows and hashes of the final
-networks and optimiser state for several cases, and a checkpoint that code wrote.
+networks and optimiser state for several cases, and a checkpoint that code wrote. Rounding
+differs between CPUs, so it holds one set of numbers per CPU the old code ran on
+(``expected*.json``); a run must match one of them bit for bit.
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ from lander.demo_file import load_demonstrations
 from .test_dqn import ENV, SMALL
 
 FIXTURE = Path(__file__).parents[1] / "data" / "dqn_regression_v1"
-EXPECTED = json.loads((FIXTURE / "expected.json").read_text())
+#: One set of the old code's numbers per CPU it ran on.
+EXPECTED = {p.name: json.loads(p.read_text()) for p in sorted(FIXTURE.glob("expected*.json"))}
 
 
 def _maker() -> ModuleType:
@@ -41,14 +44,30 @@ def _maker() -> ModuleType:
 MAKER = _maker()
 
 
-def assert_same_as_fixture(trainer: DQNTrainer, name: str) -> None:
-    want = EXPECTED[name]
-    pd.testing.assert_frame_equal(
-        curve_frame(trainer.rows), curve_frame(want["rows"]), check_exact=True
-    )
+def _mismatch(trainer: DQNTrainer, want: dict) -> str | None:
+    """Why ``trainer`` ended otherwise than ``want``, or None when it matches bit for bit."""
+    try:
+        pd.testing.assert_frame_equal(
+            curve_frame(trainer.rows), curve_frame(want["rows"]), check_exact=True
+        )
+    except AssertionError as exc:
+        return f"episode rows: {exc}"
     got = MAKER.fingerprint(trainer)
-    for key in ("global_step", "diverged", "params", "target", "optimizer"):
-        assert got[key] == want[key], key
+    keys = ("global_step", "diverged", "params", "target", "optimizer")
+    differ = [key for key in keys if got[key] != want[key]]
+    return f"differs in {differ}" if differ else None
+
+
+def assert_same_as_fixture(trainer: DQNTrainer, *names: str) -> None:
+    """The run matches the old code's ``names`` case in one of the CPUs' sets."""
+    tried = {
+        f"{file}[{name}]": _mismatch(trainer, numbers[name])
+        for file, numbers in EXPECTED.items()
+        for name in names
+        if name in numbers
+    }
+    assert tried, f"no set holds {names}"
+    assert None in tried.values(), "\n".join(f"{k}: {v}" for k, v in tried.items())
 
 
 @pytest.mark.parametrize("name", list(MAKER.CASES))
@@ -63,7 +82,9 @@ def test_a_checkpoint_of_the_code_before_resumes_to_its_numbers(tmp_path):
     trainer = DQNTrainer.load_checkpoint(tmp_path)
     assert trainer.global_step == MAKER.STOP_AT
     assert trainer.run()
-    assert_same_as_fixture(trainer, "mid")
+    # On the CPU that wrote the checkpoint its resumption is the straight run ("mid");
+    # elsewhere the old code's own resumption of it was recorded ("mid-resumed").
+    assert_same_as_fixture(trainer, "mid", "mid-resumed")
 
 
 # ------------------------------------------------------------------ the reference update

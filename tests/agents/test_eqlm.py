@@ -63,7 +63,8 @@ def test_twenty_thousand_updates_stay_finite_and_positive_definite():
     for _ in range(20_000):
         P, beta = eqlm_update(P, beta, _features(rng, k, n), rng.normal(size=(k, m)))
     assert np.isfinite(P).all() and np.isfinite(beta).all()
-    np.testing.assert_array_equal(P, P.T)
+    # Symmetric to rounding: exactly on some CPUs' BLAS, to a few last bits on others.
+    np.testing.assert_allclose(P, P.T, rtol=0, atol=1e-12 * np.abs(P).max())
     assert np.linalg.eigvalsh(P).min() > 0
 
 

@@ -117,7 +117,7 @@ def test_the_device_code_path_flies_like_the_numpy_one_on_the_cpu():
     # torch's and numpy's products may sum in another order: float64 rounding only.
     np.testing.assert_allclose(beta_t, beta, rtol=0, atol=1e-9 * np.abs(beta).max())
     np.testing.assert_allclose(P_t, P, rtol=0, atol=1e-9 * np.abs(P).max())
-    np.testing.assert_array_equal(P_t, np.swapaxes(P_t, 1, 2))
+    np.testing.assert_allclose(P_t, np.swapaxes(P_t, 1, 2), rtol=0, atol=1e-12 * np.abs(P_t).max())
 
 
 @pytest.mark.parametrize(

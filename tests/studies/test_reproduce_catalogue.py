@@ -82,3 +82,15 @@ def test_a_tie_goes_to_the_lowest_seed_and_a_non_loss_rule_is_refused() -> None:
     assert best_seed({3: flat, 1: flat, 2: flat}, RULES["area"]) == 1
     with pytest.raises(ValueError, match="pareto"):
         best_seed({0: flat}, RULES["pareto"])
+
+
+@pytest.mark.parametrize("result_id", ["4.3", "4.6"])
+@pytest.mark.parametrize(("scale", "trials", "random"), [("full", 100, 10), ("reduced", 6, 3)])
+def test_a_search_samples_at_random_for_half_its_trials_at_most_ten_then_tpe(
+    result_id: str, scale: str, trials: int, random: int
+) -> None:
+    from studies.reproduce.searches import SEARCHES, search_spec
+
+    for search in SEARCHES[result_id][1]:
+        spec = search_spec(result_id, search, scale)
+        assert (spec["n_trials"], spec["sampler"]["n_startup_trials"]) == (trials, random)

@@ -7,10 +7,19 @@ were declared once): ``python tests/data/dqn_checkpoint_v1/make_fixture.py``. It
 - ``expected.pt``: what the same run, never interrupted, ends with (episode rows, final
   online and target networks), so a resumed run can be compared with numbers the old
   code produced.
+
+Those numbers hold on the CPU they were made on (an AVX-512 Intel Xeon): float rounding
+differs between CPUs, and a few episodes turn a last-bit difference into another action.
+``--another-cpu NAME``, run at the same commit on another CPU, writes ``expected.NAME.pt``:
+the committed ``checkpoint.pt`` resumed there by the old code. The test accepts any one
+of the ``expected*.pt`` files, bit for bit.
 """
 
 from __future__ import annotations
 
+import shutil
+import sys
+import tempfile
 from pathlib import Path
 
 import torch
@@ -36,7 +45,22 @@ EPISODES = 3
 STOP_AT = 137
 
 
+def another_cpu(name: str) -> None:
+    torch.set_num_threads(1)
+    with tempfile.TemporaryDirectory() as folder:
+        shutil.copy(HERE / "checkpoint.pt", Path(folder) / "checkpoint.pt")
+        resumed = DQNTrainer.load_checkpoint(Path(folder))
+        assert resumed.global_step == STOP_AT and resumed.run()
+    torch.save(
+        {"rows": resumed.rows, "params": resumed.params, "target": resumed.target},
+        HERE / f"expected.{name}.pt",
+    )
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--another-cpu"]:
+        another_cpu(sys.argv[2])
+        return
     torch.set_num_threads(1)
     config, env = DQNConfig(**CONFIG), make_config("nominal", **ENV)
     straight = DQNTrainer(config, env, SEEDS, EPISODES)

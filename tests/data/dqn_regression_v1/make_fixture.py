@@ -10,13 +10,22 @@ It also writes
 - ``demos.npz``: the demonstrations the ``demos`` cases train with;
 - ``checkpoint.pt``: the ``mid`` case interrupted after :data:`STOP_AT` steps, written by
   the old code (a resumed run must end with the ``mid`` case's numbers).
+
+Float rounding differs between CPUs (another BLAS kernel, another SIMD width), and a few
+episodes turn a last-bit difference into another action. So the numbers hold on the CPU
+they were made on: ``expected.json`` on an AVX-512 Intel Xeon. ``--another-cpu NAME``, run
+at the same commit on another CPU, writes ``expected.NAME.json``: every case trained there,
+and ``mid-resumed``, the committed ``checkpoint.pt`` resumed there (on the first CPU that
+equals ``mid``). The test accepts the numbers of any one of these files, bit for bit.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -134,7 +143,33 @@ def make_trainer(name: str, demos: Demonstrations | None) -> DQNTrainer:
     return trainer
 
 
+def resumed_mid() -> dict[str, Any]:
+    """The committed ``checkpoint.pt`` resumed to the end of the ``mid`` case."""
+    with tempfile.TemporaryDirectory() as folder:
+        shutil.copy(HERE / "checkpoint.pt", Path(folder) / "checkpoint.pt")
+        trainer = DQNTrainer.load_checkpoint(Path(folder))
+        assert trainer.global_step == STOP_AT and trainer.run()
+        return fingerprint(trainer)
+
+
+def another_cpu(name: str) -> None:
+    torch.set_num_threads(1)
+    demos = load_demonstrations(HERE / "demos.npz")
+    expected: dict[str, Any] = {}
+    for case in CASES:
+        trainer = make_trainer(case, demos)
+        trainer.run()
+        expected[case] = fingerprint(trainer)
+    expected["mid-resumed"] = resumed_mid()
+    meta = {"torch": torch.__version__, "cpu": torch.backends.cpu.get_cpu_capability()}
+    out = HERE / f"expected.{name}.json"
+    out.write_text(json.dumps({"made_with": {**meta, "on": name}, **expected}, indent=1))
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--another-cpu"]:
+        another_cpu(sys.argv[2])
+        return
     torch.set_num_threads(1)
     demo_env = make_config("nominal", max_steps=120)
     save_demonstrations(HERE / "demos.npz", make_demos(demo_env), demo_env)
