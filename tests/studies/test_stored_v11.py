@@ -208,6 +208,13 @@ def expected() -> dict[str, Any]:
     return dict(json.loads((FIXTURE / "expected.json").read_text()))
 
 
+def finals(case: str) -> dict[str, Any]:
+    """File name -> the old code's finished ``case`` store: one per CPU it ran on, since
+    training rounds otherwise on another CPU (``expected.json``: an AVX-512 Intel Xeon)."""
+    files = sorted(FIXTURE.glob("expected*.json"))
+    return {f.name: json.loads(f.read_text())[case]["final"] for f in files}
+
+
 # --------------------------------------------------------------------------- tests
 
 
@@ -225,10 +232,12 @@ def test_a_stored_tpe_study_resumes_to_the_old_versions_numbers(tmp_path, expect
     fingerprint = got["study"].pop("lander_fingerprint")
     stored = want["final"]["study"]["lander_fingerprint"]
     assert {k: fingerprint.get(k) for k in stored} == stored
-    final = {**want["final"], "study": {"seeds": want["final"]["study"]["seeds"]}}
-    assert got["trials"] == final["trials"]
-    assert got["runs"] == final["runs"]
-    assert got == final
+    matches = [
+        name
+        for name, final in finals("tpe").items()
+        if got == {**final, "study": {"seeds": final["study"]["seeds"]}}
+    ]
+    assert len(finals("tpe")) >= 2 and matches, (got, finals("tpe"))
     assert_still_scheme_1(store, want["name"])
 
 
@@ -241,6 +250,5 @@ def test_a_stored_eqlm_grid_resumes_to_the_old_versions_numbers(tmp_path, expect
     lander("sweep", str(FIXTURE / "grid.toml"), "--root", str(store))
 
     got = read_grid(store, want["name"])
-    assert got["runs"] == want["final"]["runs"]
-    assert got == want["final"]
+    assert [name for name, final in finals("grid").items() if got == final], got
     assert_still_scheme_1(store, want["name"])

@@ -204,11 +204,32 @@ def finish(old: Path, case: str, where: Path | None) -> dict[str, Any]:
     return read(case, root)
 
 
+def another_cpu(old: Path, name: str) -> int:
+    """Finish the committed partial stores twice each on this CPU with the old code and
+    write ``expected.NAME.json``: training rounds otherwise on another CPU, so the old
+    code's own numbers there are the ones to hold today's code to."""
+    expected: dict[str, Any] = {"made_by": {**_versions(old), "on": name}}
+    for case in ("tpe", "grid"):
+        shutil.rmtree(PLACE / case, ignore_errors=True)
+        shutil.copytree(HERE / case, PLACE / case)
+        partial = read(case, PLACE / case)
+        first, second = finish(old, case, None), finish(old, case, None)
+        assert first == second, f"{case}: two copies finished differently"
+        expected[case] = {"name": f"stored-v11-{case}", "partial": partial, "final": first}
+    out = HERE / f"expected.{name}.json"
+    out.write_text(json.dumps(expected, indent=1, sort_keys=True) + "\n")
+    shutil.rmtree(PLACE)
+    return 0
+
+
 def main(argv: list[str]) -> int:
     """``OLD [--finish-only]``: make the partial stores (unless told to reuse those here),
-    then finish each three times and write ``expected.json``."""
+    then finish each three times and write ``expected.json``. ``OLD --another-cpu NAME``:
+    see :func:`another_cpu`."""
     old = Path(argv[0]).resolve()
     check_old_code(old)
+    if argv[1:2] == ["--another-cpu"]:
+        return another_cpu(old, argv[2])
     if "--finish-only" not in argv:
         fresh(PLACE)
         make_tpe(old)
