@@ -29,6 +29,7 @@ from cli import (
     validate,
 )
 from studies.errors import StudyError
+from studies.stores import quiet_artifact_downloads
 
 COMMANDS = (
     rollout,
@@ -111,8 +112,7 @@ progress bars; their warnings and errors still show."""
 
 
 def _quiet_library_logs() -> None:
-    # MLflow's per-download bar would print between ours (read at each download)
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    quiet_artifact_downloads()
     for name in QUIET_LOGGERS:
         logger = logging.getLogger(name)
         if logger.getEffectiveLevel() < logging.WARNING:

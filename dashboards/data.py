@@ -13,7 +13,6 @@ never counted as a trial's.
 
 from __future__ import annotations
 
-import os
 import tempfile
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,7 +50,7 @@ from studies.pareto import (
     runs_frame,
     uncounted_trials,
 )
-from studies.stores import experiment_id, open_tracking
+from studies.stores import experiment_id, open_tracking, quiet_artifact_downloads
 from studies.validation import ValidationTable, read_validations
 
 CURVE_CONFIGS = 6
@@ -281,7 +280,7 @@ def read_report_data(
         ValueError: the experiment does not exist or holds no runs that count.
         StudyError: a store cannot be opened (one line).
     """
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    quiet_artifact_downloads()
     client = open_tracking(tracking_uri, create=False)
     eid = experiment_id(client, experiment, tracking_uri)
     seeds = counted_runs(client, eid)

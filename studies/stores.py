@@ -36,6 +36,13 @@ class DefaultURL(str):
     ``args.storage or spec.storage or default_storage(root)`` and pickling."""
 
 
+def quiet_artifact_downloads() -> None:
+    """Switch off MLflow's per-download progress bar (unless the environment sets it): the
+    stores hold one small artifact per seed, and a bar each would flood stderr and break
+    into the command's own bars. MLflow reads the variable at each download."""
+    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+
+
 def default_storage(root: Path) -> DefaultURL:
     """The default Optuna storage: ``ROOT/optuna.db`` as an absolute SQLite URL."""
     return DefaultURL(f"sqlite:///{(root / 'optuna.db').resolve()}")

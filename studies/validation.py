@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -52,7 +51,7 @@ from lander.vocabulary import (
     derive_rng,
 )
 from studies.errors import StudyError
-from studies.stores import mask_url, open_tracking
+from studies.stores import mask_url, open_tracking, quiet_artifact_downloads
 
 if TYPE_CHECKING:
     import numpy as np
@@ -228,7 +227,7 @@ def stored_test_episodes(client: Any, experiment_id: str, trial_run: str) -> int
         return 0
     import pandas as pd
 
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    quiet_artifact_downloads()
     with tempfile.TemporaryDirectory() as tmp:
         path = client.download_artifacts(runs[0].info.run_id, TEST_FILE, tmp)
         return len(pd.read_parquet(path))
@@ -548,7 +547,7 @@ def read_table(client: Any, run: Any) -> ValidationTable | None:
     """The table a summary run holds (None: it holds none)."""
     if VALIDATION_ROWS_FILE not in {a.path for a in client.list_artifacts(run.info.run_id)}:
         return None
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    quiet_artifact_downloads()
     with tempfile.TemporaryDirectory() as tmp:
         path = client.download_artifacts(run.info.run_id, VALIDATION_ROWS_FILE, tmp)
         return ValidationTable.from_json(Path(path).read_text(), run.info.run_id)

@@ -11,7 +11,6 @@ agent the thesis's rule picks (never by its test) and shows it beside all seeds 
 
 from __future__ import annotations
 
-import os
 import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -38,6 +37,7 @@ from studies.reproduce.catalogue import CATALOGUE
 from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.selection import Rule, best_seed
 from studies.reproduce.table import Measured
+from studies.stores import quiet_artifact_downloads
 
 CHECKPOINT_EVERY_STEPS = 100_000
 """Environment steps between the checkpoints of a seed task (a few minutes of work)."""
@@ -164,8 +164,7 @@ def read_trials(tracking_uri: str, name: str, key: str | None = None) -> dict[st
     (None: by trial number)."""
     from mlflow.tracking import MlflowClient
 
-    # one small artifact per seed: MLflow's per-download progress bar would flood stderr
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
+    quiet_artifact_downloads()
     client = MlflowClient(tracking_uri)
     experiment = client.get_experiment_by_name(name)
     if experiment is None:
