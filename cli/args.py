@@ -56,11 +56,11 @@ def _path(text: str) -> Path:
     return Path(text)
 
 
-def _check_parents(text: str, path: Path, *, folder: Path | None = None) -> Path:
-    """The nearest existing ancestor of ``folder`` (``path`` unless given) must be a folder
-    (missing ones are made) that this user can write into: probed by making and removing an
-    empty folder there, so that a refusal comes now rather than after the work."""
-    folder = (path if folder is None else folder).resolve()
+def _check_writable(text: str, folder: Path) -> None:
+    """The nearest existing ancestor of ``folder`` must be a folder (missing ones are made)
+    that this user can write into: probed by making and removing an empty folder there,
+    so that a refusal comes now rather than after the work."""
+    folder = folder.resolve()
     while not folder.exists():
         folder = folder.parent
     if not folder.is_dir():
@@ -73,7 +73,6 @@ def _check_parents(text: str, path: Path, *, folder: Path | None = None) -> Path
         raise argparse.ArgumentTypeError(
             f"{text} cannot be written ({reason} in {folder}); allowed: a folder you can write"
         ) from None
-    return path
 
 
 def output_dir(text: str) -> Path:
@@ -81,7 +80,8 @@ def output_dir(text: str) -> Path:
     path = _path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} exists and is not a folder")
-    return _check_parents(text, path)
+    _check_writable(text, path)
+    return path
 
 
 def root_folder(text: str) -> Path:
@@ -99,7 +99,8 @@ def output_file(text: str) -> Path:
     path = _path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a folder; give a file name")
-    return _check_parents(text, path, folder=path.resolve().parent)  # the file may exist
+    _check_writable(text, path.resolve().parent)  # the file itself may exist
+    return path
 
 
 def markdown_file(text: str) -> Path:
