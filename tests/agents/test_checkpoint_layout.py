@@ -12,21 +12,18 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-import pandas as pd
 import torch
 
-from agents.dqn import CHECKPOINT_FIELDS, DQNTrainer, curve_frame
+from agents.dqn import CHECKPOINT_FIELDS, DQNTrainer
+
+from .fixture_sets import assert_one_matches, rows_mismatch
 
 FIXTURE = Path(__file__).parents[1] / "data" / "dqn_checkpoint_v1"
 
 
 def _mismatch(trainer: DQNTrainer, expected: dict) -> str | None:
-    try:
-        pd.testing.assert_frame_equal(
-            curve_frame(trainer.rows), curve_frame(expected["rows"]), check_exact=True
-        )
-    except AssertionError as exc:
-        return f"episode rows: {exc}"
+    if (rows := rows_mismatch(trainer, expected["rows"])) is not None:
+        return rows
     for what in ("params", "target"):
         mine = [t.detach() for t in getattr(trainer, what)]
         if len(mine) != len(expected[what]) or not all(
@@ -44,7 +41,7 @@ def test_an_old_checkpoint_resumes_to_the_old_numbers(tmp_path):
     assert trainer.run()
     files = sorted(FIXTURE.glob("expected*.pt"))
     tried = {f.name: _mismatch(trainer, torch.load(f, weights_only=True)) for f in files}
-    assert len(tried) >= 2 and None in tried.values(), tried
+    assert_one_matches(tried, at_least=2)
 
 
 def test_a_checkpoint_is_written_in_the_old_layout(tmp_path):

@@ -26,6 +26,7 @@ from agents.replay import Batch
 from lander.config import make_config
 from lander.demo_file import load_demonstrations
 
+from .fixture_sets import assert_one_matches, rows_mismatch
 from .test_dqn import ENV, SMALL
 
 FIXTURE = Path(__file__).parents[1] / "data" / "dqn_regression_v1"
@@ -46,12 +47,8 @@ MAKER = _maker()
 
 def _mismatch(trainer: DQNTrainer, want: dict) -> str | None:
     """Why ``trainer`` ended otherwise than ``want``, or None when it matches bit for bit."""
-    try:
-        pd.testing.assert_frame_equal(
-            curve_frame(trainer.rows), curve_frame(want["rows"]), check_exact=True
-        )
-    except AssertionError as exc:
-        return f"episode rows: {exc}"
+    if (rows := rows_mismatch(trainer, want["rows"])) is not None:
+        return rows
     got = MAKER.fingerprint(trainer)
     keys = ("global_step", "diverged", "params", "target", "optimizer")
     differ = [key for key in keys if got[key] != want[key]]
@@ -66,8 +63,7 @@ def assert_same_as_fixture(trainer: DQNTrainer, *names: str) -> None:
         for name in names
         if name in numbers
     }
-    assert tried, f"no set holds {names}"
-    assert None in tried.values(), "\n".join(f"{k}: {v}" for k, v in tried.items())
+    assert_one_matches(tried)
 
 
 @pytest.mark.parametrize("name", list(MAKER.CASES))

@@ -232,12 +232,13 @@ def test_a_stored_tpe_study_resumes_to_the_old_versions_numbers(tmp_path, expect
     fingerprint = got["study"].pop("lander_fingerprint")
     stored = want["final"]["study"]["lander_fingerprint"]
     assert {k: fingerprint.get(k) for k in stored} == stored
+    sets = finals("tpe")
     matches = [
         name
-        for name, final in finals("tpe").items()
+        for name, final in sets.items()
         if got == {**final, "study": {"seeds": final["study"]["seeds"]}}
     ]
-    assert len(finals("tpe")) >= 2 and matches, (got, finals("tpe"))
+    assert len(sets) >= 2 and matches, (got, sets)
     assert_still_scheme_1(store, want["name"])
 
 

@@ -1,0 +1,29 @@
+"""Fixtures that hold one set of the old code's numbers per CPU it ran on: a run must match
+one set bit for bit (rounding differs between CPUs, and training soon turns that into other
+actions)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pandas as pd
+
+from agents.dqn import DQNTrainer, curve_frame
+
+
+def rows_mismatch(trainer: DQNTrainer, rows: list[Any]) -> str | None:
+    """How the trainer's episode rows differ from ``rows``, or None when they are equal."""
+    try:
+        pd.testing.assert_frame_equal(
+            curve_frame(trainer.rows), curve_frame(rows), check_exact=True
+        )
+    except AssertionError as exc:
+        return f"episode rows: {exc}"
+    return None
+
+
+def assert_one_matches(tried: dict[str, str | None], at_least: int = 1) -> None:
+    """At least ``at_least`` sets were tried (set -> why it does not match, None: it does)
+    and one of them matches."""
+    assert len(tried) >= at_least, f"{len(tried)} sets tried, fewer than {at_least}"
+    assert None in tried.values(), "\n".join(f"{k}: {v}" for k, v in tried.items())
