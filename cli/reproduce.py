@@ -23,7 +23,6 @@ from cli.args import output_dir
 from cli.sweep import Bars
 from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale, upstream
 from studies.reproduce.result import RunContext
-from studies.reproduce.run import RUNNERS, check_wired, output_name, reproduce, stores_folder
 from studies.reproduce.thesis import thesis_data
 from studies.stores import check_ray_address
 
@@ -133,6 +132,8 @@ def listing() -> str:
         "estimates for a 2-core machine.",
         WIDTH,
     )
+    from studies.reproduce.run import RUNNERS
+
     body = [line for e in CATALOGUE.values() for line in describe(e, e.id in RUNNERS)]
     return "\n".join([*head, "", *body])
 
@@ -147,6 +148,8 @@ def run(args: argparse.Namespace) -> int:
             )
         print(listing())
         return 0
+    from studies.reproduce.run import check_wired, output_name, reproduce, stores_folder
+
     scale: Scale = args.scale or "reduced"
     args.out = args.out or DEFAULT_OUT
     check_wired(args.id, scale)  # before any work or any file

@@ -8,7 +8,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats
 
 
 def area_loss(returns: ArrayLike) -> float:
@@ -65,6 +64,8 @@ def trial_loss(
     Raises:
         ValueError: for an empty or non-finite list (never average a NaN).
     """
+    from scipy import stats  # here: a seed task needs only seed_loss, and scipy.stats loads slowly
+
     x = np.asarray(seed_losses, dtype=np.float64)
     if x.size == 0 or not np.all(np.isfinite(x)):
         raise ValueError(f"trial_loss needs finite seed losses, got {x.tolist()}")
