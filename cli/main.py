@@ -113,7 +113,10 @@ progress bars; their warnings and errors still show."""
 
 def _quiet_library_logs() -> None:
     quiet_artifact_downloads()
-    for name in QUIET_LOGGERS:
+    # MLflow sets its loggers' level from this variable when it is first imported, which a
+    # command does after this point (a setLevel now would be undone), and so do Ray workers.
+    os.environ.setdefault("MLFLOW_LOGGING_LEVEL", "WARNING")
+    for name in QUIET_LOGGERS:  # libraries imported already keep their levels otherwise
         logger = logging.getLogger(name)
         if logger.getEffectiveLevel() < logging.WARNING:
             logger.setLevel(logging.WARNING)

@@ -9,8 +9,10 @@ says what runs instead (a tiny stand-in spec under ``specs/readme/`` with the sa
 name, a smaller budget, a free port), starts it as a server (HTTP 200, then SIGTERM must
 stop it and close its port), or checks it without running it (parse-only, with a reason).
 A line that is neither a ``lander`` command nor listed fails the suite, so a new README
-command needs a map entry. The ``python`` blocks run too; a bare expression followed by a
-comment must have the value the comment states (``x  # 'optimal', 41.7 s``).
+command needs a map entry. A command that runs must print none of the libraries' INFO
+lines (``LIBRARY_INFO``): its output is its own lines and progress bars. The ``python``
+blocks run too; a bare expression followed by a comment must have the value the comment
+states (``x  # 'optimal', 41.7 s``).
 """
 
 from __future__ import annotations
@@ -61,7 +63,18 @@ CHECKS = frozenset(
     }
 )
 ENTRY_KEYS = frozenset(
-    {"readme", "mode", "run", "why", "check", "url", "expect_files", "expect_stdout", "timeout_s"}
+    {
+        "readme",
+        "mode",
+        "run",
+        "why",
+        "check",
+        "url",
+        "expect_files",
+        "expect_stdout",
+        "expect_stderr",
+        "timeout_s",
+    }
 )
 DEFAULT_TIMEOUT_S = 300.0
 SERVER_START_S = 150.0
@@ -70,6 +83,12 @@ SERVER_STOP_S = 20.0
 """How long a server may take to exit and close its port after SIGTERM."""
 TAIL_CHARS = 4000
 ASSIGNMENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*=")
+LIBRARY_INFO = re.compile(
+    r"INFO mlflow|INFO alembic|\[I \d{4}-\d\d-\d\d [\d:,.]+\]|INFO worker\.py|"
+    r"Started a local Ray instance|Creating initial MLflow database tables|Downloading artifacts"
+)
+"""Libraries' INFO lines (MLflow creating its tables, Optuna creating a study, Ray
+starting, MLflow's download bar): a command's output is its own lines and bars only."""
 
 
 # --------------------------------------------------------------------- reading README
@@ -165,6 +184,7 @@ class Entry:
     url: str | None = None
     expect_files: tuple[str, ...] = ()
     expect_stdout: tuple[str, ...] = ()
+    expect_stderr: tuple[str, ...] = ()
     timeout_s: float = DEFAULT_TIMEOUT_S
 
 
@@ -194,6 +214,7 @@ def load_map(text: str, source: str = MAP_FILE.name) -> dict[str, Entry]:
             url=raw.get("url"),
             expect_files=tuple(raw.get("expect_files", ())),
             expect_stdout=tuple(raw.get("expect_stdout", ())),
+            expect_stderr=tuple(raw.get("expect_stderr", ())),
             timeout_s=float(raw.get("timeout_s", DEFAULT_TIMEOUT_S)),
         )
         if entry.readme in entries:
@@ -468,6 +489,12 @@ def run_step(entry: Entry, workspace: Workspace) -> None:
     absent = [p for p in entry.expect_stdout if not re.search(p, out, re.MULTILINE)]
     if absent:
         _fail(f"exit 0 but stdout lacks {absent}", [*head, *logs], workspace)
+    absent = [p for p in entry.expect_stderr if not re.search(p, err, re.MULTILINE)]
+    if absent:
+        _fail(f"exit 0 but stderr lacks {absent}", [*head, *logs], workspace)
+    noise = [line for line in re.split(r"[\r\n]", out + err) if LIBRARY_INFO.search(line)]
+    if noise:
+        _fail(f"exit 0 but it printed library INFO lines: {noise[:3]}", [*head, *logs], workspace)
 
 
 # --------------------------------------------------------------------- servers
