@@ -342,8 +342,16 @@ def weight_change_run(run: int, steps: int) -> dict[tuple[str, str], tuple[np.nd
     chapter-6 environment come from ``[SEED, run]`` alone: 3000 initialise A_0^+, then
     update t uses transitions 3000 + 40 (t - 1) ... + 40, the same for every method.
 
+    It runs on :data:`THREADS` torch threads whatever the caller set: another thread count
+    splits some float64 reductions otherwise (the last bit differs on an AMD EPYC).
+
     Returns: (start, method) -> (distances, step sizes), each (steps,).
     """
+    with _torch_threads(THREADS):
+        return _weight_change_run(run, steps)
+
+
+def _weight_change_run(run: int, steps: int) -> dict[tuple[str, str], tuple[np.ndarray, ...]]:
     from agents.eqlm import init_regularised, init_thesis
     from agents.eqlm_agent import EQLMAgents, EQLMConfig, random_memory, split_network
 
@@ -390,11 +398,10 @@ def weight_change_curves(
 ) -> dict[tuple[str, str], Curve]:
     """Figure 6.10's curves: (start, method) -> :class:`Curve` over ``runs`` runs."""
     per_run = []
-    with _torch_threads(THREADS):
-        for run in range(runs):
-            per_run.append(weight_change_run(run, steps))
-            if done is not None:
-                done(run + 1)
+    for run in range(runs):
+        per_run.append(weight_change_run(run, steps))
+        if done is not None:
+            done(run + 1)
     return {
         key: Curve(np.stack([r[key][0] for r in per_run]), np.stack([r[key][1] for r in per_run]))
         for key in per_run[0]
