@@ -246,7 +246,8 @@ def column_rows(
     column: str, rule: Rule, trained: Trained, metrics: Sequence[str] = TERMINAL_METRICS
 ) -> tuple[int, list[Measured]]:
     """The seed ``rule`` picks and the rows of every metric of one column: that seed's
-    test episodes, then all seeds' pooled (with the 95 % interval of the seed means)."""
+    test episodes, then all seeds' pooled (with the 95 % interval of the seed means), a row
+    that a column of one seed leaves out (it would repeat the seed's)."""
     if not trained.returns:
         raise RuntimeError(f"{column}: every seed diverged; nothing to test")
     best = best_seed(trained.returns, rule)
@@ -254,16 +255,19 @@ def column_rows(
     rows = []
     for metric in metrics:
         per_seed = [float(t[metric].astype(float).mean()) for t in trained.tests.values()]
-        rows += [
-            Measured(metric, _stats(trained.tests[best][metric]), f"ours: seed {best}", column),
-            Measured(
-                metric,
-                _stats(pooled[metric]),
-                f"ours: {len(trained.tests)} seeds pooled",
-                column,
-                mean_ci(per_seed),
-            ),
-        ]
+        rows.append(
+            Measured(metric, _stats(trained.tests[best][metric]), f"ours: seed {best}", column)
+        )
+        if len(per_seed) > 1:
+            rows.append(
+                Measured(
+                    metric,
+                    _stats(pooled[metric]),
+                    f"ours: {len(per_seed)} seeds pooled",
+                    column,
+                    mean_ci(per_seed),
+                )
+            )
     return best, rows
 
 
@@ -296,9 +300,10 @@ def table_runner(setup: TableSetup) -> Runner:
             if result.diverged:
                 notes.append(f"{column}: seeds {list(result.diverged)} diverged (not pooled).")
         work = entry.work[context.scale][0]  # type: ignore[index]
-        seeds = f"0-{work.count('seeds') - 1}" + (" per column" if len(trained) > 1 else "")
+        n = work.count("seeds")
+        seeds = (f"0-{n - 1}" if n > 1 else "0") + (" per column" if len(trained) > 1 else "")
         budget = (
-            f"{work.count('seeds')} seeds x {work.count('episodes')} training episodes, "
+            f"{n} seed{'s' if n > 1 else ''} x {work.count('episodes')} training episodes, "
             f"{work.count('test episodes')} test episodes per seed"
         )
         return Reproduction(setup.result_id, tuple(measured), seeds, budget, tuple(notes))
