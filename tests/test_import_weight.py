@@ -26,8 +26,8 @@ def _loaded_after(statement: str) -> list[str]:
 @pytest.mark.parametrize(
     ("statement", "allowed"),
     [
-        # The parser of every subcommand: `lander --help`, a bad option, `lander reproduce`'s
-        # listing. Each command imports its own libraries when it runs.
+        # The parser of every subcommand: `lander --help`, a bad option. Each command
+        # imports its own libraries when it runs.
         ("import cli.main; cli.main.build_parser()", ()),
         # A seed task records to MLflow; the bootstrap over seeds is the driver's.
         ("import studies.worker", ("mlflow",)),

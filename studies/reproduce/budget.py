@@ -55,14 +55,14 @@ class Work:
         """A count by name (0 when the work has none)."""
         return dict(self.counts).get(name, 0)
 
+    def counted(self, name: str) -> str:
+        """A count with its name, singular for one: ``8 seeds``, ``1 seed``."""
+        n = self.count(name)
+        return f"{n} {name[:-1] if n == 1 and name.endswith('s') else name}"
+
     def describe(self) -> str:
         """``what: 8 seeds x 4000 episodes, 5000 test episodes`` and so on."""
-        parts = [
-            f"{n} {name[:-1] if n == 1 and name.endswith('s') else name}"
-            for name, n in self.counts
-            if n
-        ]
-        return f"{self.what}: " + ", ".join(parts)
+        return f"{self.what}: " + ", ".join(self.counted(name) for name, n in self.counts if n)
 
     @property
     def wall_minutes(self) -> float:

@@ -21,6 +21,7 @@ from studies.reproduce.selection import RULES
 from studies.reproduce.table import Measured, format_thesis, format_value
 from studies.reproduce.thesis import HyperparameterTable, thesis_data
 from studies.reproduce.training import CHECKPOINT_EVERY_STEPS, column_rows, read_trials
+from studies.validation import seeds_text
 
 FIELDS = (
     "hidden",
@@ -220,7 +221,7 @@ def search_runner(result_id: str) -> Runner:
         return Reproduction(
             tested_as,
             tuple(measured),
-            f"0-{work.count('seeds') - 1}",
+            seeds_text(range(work.count("seeds"))),
             budget,
             tuple(notes),
             preamble=preamble,

@@ -38,6 +38,7 @@ from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.selection import Rule, best_seed
 from studies.reproduce.table import Measured
 from studies.stores import quiet_artifact_downloads
+from studies.validation import seeds_text
 
 CHECKPOINT_EVERY_STEPS = 100_000
 """Environment steps between the checkpoints of a seed task (a few minutes of work)."""
@@ -300,10 +301,10 @@ def table_runner(setup: TableSetup) -> Runner:
             if result.diverged:
                 notes.append(f"{column}: seeds {list(result.diverged)} diverged (not pooled).")
         work = entry.work[context.scale][0]  # type: ignore[index]
-        n = work.count("seeds")
-        seeds = (f"0-{n - 1}" if n > 1 else "0") + (" per column" if len(trained) > 1 else "")
+        seeds = seeds_text(range(work.count("seeds")))
+        seeds += " per column" if len(trained) > 1 else ""
         budget = (
-            f"{n} seed{'s' if n > 1 else ''} x {work.count('episodes')} training episodes, "
+            f"{work.counted('seeds')} x {work.count('episodes')} training episodes, "
             f"{work.count('test episodes')} test episodes per seed"
         )
         return Reproduction(setup.result_id, tuple(measured), seeds, budget, tuple(notes))
