@@ -21,7 +21,7 @@ from typing import Any
 from cli import options
 from cli.args import output_dir
 from cli.sweep import Bars
-from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale, upstream
+from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale, check_request, upstream
 from studies.reproduce.result import RunContext
 from studies.reproduce.thesis import thesis_data
 from studies.stores import check_ray_address
@@ -90,10 +90,9 @@ def _wrap(label: str, text: str) -> list[str]:
     )
 
 
-def describe(entry: Entry, wired: bool) -> list[str]:
+def describe(entry: Entry) -> list[str]:
     """The listing's lines for one ID."""
-    state = "" if wired else "  [not wired yet]"
-    lines = [f"{entry.id:<5} {entry.title}{state}"]
+    lines = [f"{entry.id:<5} {entry.title}"]
     rules = {rule.text for rule in entry.selection.values()}
     shows = (
         rules.pop()
@@ -132,9 +131,7 @@ def listing() -> str:
         "estimates for a 2-core machine.",
         WIDTH,
     )
-    from studies.reproduce.run import RUNNERS
-
-    body = [line for e in CATALOGUE.values() for line in describe(e, e.id in RUNNERS)]
+    body = [line for e in CATALOGUE.values() for line in describe(e)]
     return "\n".join([*head, "", *body])
 
 
@@ -148,12 +145,12 @@ def run(args: argparse.Namespace) -> int:
             )
         print(listing())
         return 0
-    from studies.reproduce.run import check_wired, output_name, reproduce, stores_folder
-
     scale: Scale = args.scale or "reduced"
     args.out = args.out or DEFAULT_OUT
-    check_wired(args.id, scale)  # before any work or any file
+    check_request(args.id, scale)  # before any work, any file or the runners' imports
     check_ray_address(args.ray_address)
+    from studies.reproduce.run import output_name, reproduce, stores_folder
+
     command = shlex.join(["lander", "reproduce", args.id, "--scale", scale, "--out", str(args.out)])
     after = upstream(args.id)
     if after:

@@ -29,6 +29,10 @@ def _loaded_after(statement: str) -> list[str]:
         # The parser of every subcommand: `lander --help`, a bad option. Each command
         # imports its own libraries when it runs.
         ("import cli.main; cli.main.build_parser()", ()),
+        # `lander reproduce` lists the IDs, and `lander reproduce BAD` refuses, from the
+        # catalogue alone; the runners load when an ID runs.
+        ("import cli.reproduce; cli.reproduce.listing()", ()),
+        ("import studies.reproduce; studies.reproduce.check_request('4.4', 'smoke')", ()),
         # A seed task records to MLflow; the bootstrap over seeds is the driver's.
         ("import studies.worker", ("mlflow",)),
     ],

@@ -7,7 +7,8 @@
 - :mod:`~studies.reproduce.run`: one ID run end to end, with its provenance.
 
 The names of :mod:`~studies.reproduce.run` load on first use: it imports every runner and
-MLflow, and the listing, the thesis's data and the catalogue need none of them.
+MLflow, and the listing, the check of an ID and a scale, the thesis's data and the
+catalogue need none of them.
 """
 
 from __future__ import annotations
@@ -15,16 +16,16 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale
+from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale, check_request
 from studies.reproduce.result import Reproduction, RunContext
 from studies.reproduce.selection import RULES, Rule, best_seed
 from studies.reproduce.table import Measured, Provenance, comparison_markdown, format_value
 from studies.reproduce.thesis import ThesisData, ThesisTable, thesis_data
 
 if TYPE_CHECKING:
-    from studies.reproduce.run import RUNNERS, NotWiredError, check_wired, output_name, reproduce
+    from studies.reproduce.run import RUNNERS, check_wired, output_name, reproduce
 
-_FROM_RUN = frozenset({"RUNNERS", "NotWiredError", "check_wired", "output_name", "reproduce"})
+_FROM_RUN = frozenset({"RUNNERS", "check_wired", "output_name", "reproduce"})
 
 
 def __getattr__(name: str) -> Any:
@@ -40,7 +41,6 @@ __all__ = [
     "SCALES",
     "Entry",
     "Measured",
-    "NotWiredError",
     "Provenance",
     "Reproduction",
     "Rule",
@@ -49,6 +49,7 @@ __all__ = [
     "ThesisData",
     "ThesisTable",
     "best_seed",
+    "check_request",
     "check_wired",
     "comparison_markdown",
     "format_value",

@@ -47,6 +47,9 @@ class Entry:
     notes: tuple[str, ...] = field(default=())
     in_sequence: bool = False
     """Its works run one after the other (else side by side)."""
+    study: str | None = None
+    """The part of its experiments' names after ``reproduce-`` (None: its ID): the IDs
+    6.2-6.8 share Table 6.2's grid, ``reproduce-6-<scale>``."""
 
     def minutes(self, scale: Scale) -> float:
         """Estimated wall time at ``scale`` on 2 cores (upstream IDs not included)."""
@@ -318,6 +321,7 @@ CATALOGUE: dict[str, Entry] = {
                 ),
             ),
             {"": RULES["pareto"]},
+            study="6",
             notes=(
                 "Pretraining makes the raw-state demonstration file in the stores first "
                 "(as lander demos --state raw).",
@@ -481,6 +485,21 @@ CATALOGUE: dict[str, Entry] = {
 }
 
 
+def check_request(result_id: str, scale: str) -> None:
+    """Refuse an unknown ID or scale with a one-line error naming the allowed ones."""
+    if result_id not in CATALOGUE:
+        raise ValueError(f"ID {result_id!r} is unknown; allowed: {', '.join(CATALOGUE)}")
+    if scale not in SCALES:
+        raise ValueError(f"--scale {scale!r} is unknown; allowed: {', '.join(SCALES)}")
+
+
+def study_name(result_id: str, *parts: str) -> str:
+    """The name of a study (and its MLflow experiment) of ``result_id`` in the stores:
+    ``reproduce-4.3`` and then ``parts``, e.g. ``study_name("4.3", "area", "reduced")``."""
+    entry = CATALOGUE[result_id]
+    return "-".join((f"reproduce-{entry.study or entry.id}", *parts))
+
+
 def upstream(result_id: str) -> list[str]:
     """Every ID that ``result_id`` builds on, directly or through another, in the order
     they run (the farthest first)."""
@@ -494,4 +513,4 @@ def upstream(result_id: str) -> list[str]:
     return found
 
 
-__all__ = ["CATALOGUE", "SCALES", "Entry", "Scale", "upstream"]
+__all__ = ["CATALOGUE", "SCALES", "Entry", "Scale", "check_request", "study_name", "upstream"]

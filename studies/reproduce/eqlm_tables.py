@@ -48,6 +48,7 @@ from lander.vocabulary import (
 )
 from studies.eqlm_grid import GridSpec
 from studies.kinds.eqlm_seeds import GridSeeds
+from studies.reproduce.catalogue import study_name
 from studies.reproduce.eqlm_flights import (
     FRESH,
     HANDOVER_M,
@@ -184,7 +185,7 @@ def grid_of(context: RunContext) -> Grid:
     demos = str(demo_file(context))
     spec = spec.model_copy(
         update={
-            "name": f"reproduce-6-{context.scale}",
+            "name": study_name("6.2", context.scale),
             "tracking_uri": None,
             "pretrain": spec.pretrain.model_copy(update={"demos": demos}),
         }

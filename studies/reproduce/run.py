@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from studies.reproduce import eqlm_tables, eqlm_timing, searches, training
-from studies.reproduce.catalogue import CATALOGUE, SCALES
+from studies.reproduce.catalogue import check_request, study_name, upstream
 from studies.reproduce.demonstrations import run_table_5_2
 from studies.reproduce.provenance import git_commit, machine_description
 from studies.reproduce.result import Reproduction, RunContext, Runner
@@ -34,21 +34,31 @@ RUNNERS: dict[str, Runner] = {
 """The IDs that run today, from each runner module's own ``RUNNERS``."""
 
 
-class NotWiredError(ValueError):
-    """An ID of the catalogue that has no runner yet."""
-
-
 def check_wired(result_id: str, scale: str) -> None:
     """Refuse an unknown ID or scale, or an ID without a runner, before any work."""
-    if result_id not in CATALOGUE:
-        raise ValueError(f"ID {result_id!r} is unknown; allowed: {', '.join(CATALOGUE)}")
-    if scale not in SCALES:
-        raise ValueError(f"--scale {scale!r} is unknown; allowed: {', '.join(SCALES)}")
-    if result_id not in RUNNERS:
-        raise NotWiredError(
-            f"{result_id} is not wired yet (it needs the study engine); wired so far: "
-            f"{', '.join(RUNNERS)}"
-        )
+    check_request(result_id, scale)
+    if result_id not in RUNNERS:  # a catalogue entry added without its runner
+        raise RuntimeError(f"{result_id} has no runner in studies.reproduce.run.RUNNERS")
+
+
+def held_work(result_id: str, stores: Path) -> bool:
+    """Whether ``stores`` already hold runs of ``result_id``'s experiments, or of those of
+    an ID it builds on: work that this command reads back or continues, so that its wall
+    time is not the work's. (The demonstration file, made in seconds, does not count.)"""
+    db = stores / "mlflow.db"
+    if not db.is_file():  # never create a store to look into it
+        return False
+    from mlflow.tracking import MlflowClient
+
+    from studies.stores import default_tracking_uri
+
+    client = MlflowClient(default_tracking_uri(stores))
+    names = [study_name(i) for i in (*upstream(result_id), result_id)]
+    return any(
+        client.search_runs([experiment.experiment_id], max_results=1)
+        for experiment in client.search_experiments()
+        if any(experiment.name == n or experiment.name.startswith(f"{n}-") for n in names)
+    )
 
 
 def is_figure(result_id: str) -> bool:
@@ -82,7 +92,7 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
         by :func:`comparison_markdown` beside the thesis's table.
     """
     check_wired(result_id, context.scale)
-    continued = context.stores.is_dir() and any(context.stores.iterdir())
+    continued = held_work(result_id, context.stores)
     started = time.perf_counter()
     result = RUNNERS[result_id](context)
     provenance = Provenance(
@@ -112,10 +122,10 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
 
 __all__ = [
     "RUNNERS",
-    "NotWiredError",
     "RunContext",
     "Runner",
     "check_wired",
+    "held_work",
     "is_figure",
     "output_name",
     "reproduce",

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from studies.reproduce.catalogue import CATALOGUE
+from studies.reproduce.catalogue import CATALOGUE, study_name
 from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.selection import RULES
 from studies.reproduce.table import Measured, format_thesis, format_value
@@ -105,7 +105,7 @@ def search_spec(result_id: str, search: Search, scale: str) -> dict[str, Any]:
     data = read_toml(bundled_spec(search.spec))
     seeds = work.count("seeds")
     data.update(
-        name=f"reproduce-{result_id}-{search.key}-{scale}",
+        name=study_name(result_id, search.key, scale),
         n_trials=work.count("trials"),
         seeds=seeds,
         episodes=work.count("episodes"),
@@ -195,7 +195,7 @@ def search_runner(result_id: str) -> Runner:
             losses[search.key] = (number, loss)
             retrain = {
                 **searched,
-                "name": f"reproduce-{result_id}-{search.key}-{context.scale}-chosen",
+                "name": study_name(result_id, search.key, context.scale, "chosen"),
                 "kind": "grid",
                 "test_episodes": work.count("test episodes"),
                 "grid": {k: [v] for k, v in params.items()},

@@ -33,7 +33,7 @@ from lander.vocabulary import (
     TERMINAL_METRICS,
     TEST_FILE,
 )
-from studies.reproduce.catalogue import CATALOGUE
+from studies.reproduce.catalogue import CATALOGUE, study_name
 from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.selection import Rule, best_seed
 from studies.reproduce.table import Measured
@@ -104,7 +104,7 @@ def study_spec(setup: TableSetup, scale: str, demos: str | None) -> dict[str, An
     env = dict(setup.env)
     scenario = env.pop("scenario", None)
     spec: dict[str, Any] = {
-        "name": f"reproduce-{setup.result_id}-{scale}",
+        "name": study_name(setup.result_id, scale),
         "kind": "grid",
         "seeds": seeds,
         "episodes": episodes,

@@ -38,10 +38,13 @@ def test_with_no_id_it_lists_every_id_and_what_each_needs(
     for i, end in zip(starts, [*starts[1:], len(lines)], strict=True):
         block = [line.strip() for line in lines[i:end]]
         result_id = lines[i][:6].strip()
-        assert ("[not wired yet]" in lines[i]) == (result_id not in RUNNERS), lines[i]
         for label in ("thesis", "full", "reduced", "smoke"):
             assert any(line.split(" ", 1)[0] == label for line in block), (result_id, label)
     assert tree_state(tmp_path) == {}
+
+
+def test_every_listed_id_has_a_runner() -> None:
+    assert sorted(RUNNERS) == sorted(CATALOGUE)
 
 
 def test_table_5_2_at_smoke_scale_has_the_thesis_column_of_the_data(

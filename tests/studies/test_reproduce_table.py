@@ -171,3 +171,26 @@ def test_the_cpu_model_is_read_from_cpuinfo() -> None:
 
 def test_outside_a_git_checkout_the_commit_is_unknown(tmp_path) -> None:
     assert git_commit(tmp_path) == "unknown"
+
+
+def test_the_wall_time_is_flagged_only_for_an_ids_own_earlier_work(tmp_path) -> None:
+    """The stores a scale's IDs share hold one ID's runs: another ID that builds on none
+    of it did all its work itself; the ID, and one that builds on it, did not."""
+    from mlflow.tracking import MlflowClient
+
+    from studies.reproduce.run import held_work
+    from studies.stores import default_tracking_uri
+
+    stores = tmp_path / "stores"
+    assert not held_work("4.4", stores)
+    assert not stores.exists()  # looking creates no store
+    stores.mkdir()
+    client = MlflowClient(default_tracking_uri(stores))
+    empty = client.create_experiment("reproduce-4.6-area-smoke")
+    assert not held_work("4.6", stores)  # an experiment without runs holds no work
+    client.create_run(empty)
+    client.create_run(client.create_experiment("reproduce-6-smoke"))
+    assert held_work("4.6", stores)
+    assert [i for i in ("4.3", "4.4", "4.7", "5.4", "A.3") if held_work(i, stores)] == []
+    # the chapter-6 tables share Table 6.2's grid, and each builds on it
+    assert all(held_work(i, stores) for i in ("6.2", "6.3", "6.4", "6.5", "6.7", "6.8"))
