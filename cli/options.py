@@ -56,11 +56,21 @@ def tracking_uri(help: str | None = None) -> argparse.ArgumentParser:
     return p
 
 
+class _Typed(argparse.Action):
+    """Stores the value and notes that it was typed (``ray_address_typed``), since its
+    default may come from the environment."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        setattr(namespace, self.dest, values)
+        setattr(namespace, f"{self.dest}_typed", True)
+
+
 def ray_address() -> argparse.ArgumentParser:
     """``--ray-address HOST:PORT``: a Ray cluster to join (default ``RAY_ADDRESS``)."""
     p = _parent()
     p.add_argument(
         "--ray-address",
+        action=_Typed,
         default=os.environ.get("RAY_ADDRESS"),
         help="join a Ray cluster, HOST:PORT (default: RAY_ADDRESS, else a local Ray)",
     )

@@ -50,14 +50,14 @@ def add_parser(sub: Any) -> None:
         "--scale",
         choices=SCALES,
         help="full: the thesis's budget; reduced: at most about 2 hours on 2 cores "
-        "(default); smoke: about a minute",
+        "(default); smoke: under a minute",
     )
     p.add_argument(
         "--out",
         type=output_dir,
         metavar="DIR",
-        help=f"folder for table_<ID>.md and the stores of its runs, stores/<scale> "
-        f"(default: {DEFAULT_OUT})",
+        help=f"folder for table_<ID>.md (figure_<ID>.md for a figure) and the stores of "
+        f"its runs, stores/<scale> (default: {DEFAULT_OUT})",
     )
     p.set_defaults(func=run)
 
@@ -101,7 +101,7 @@ def describe(entry: Entry) -> list[str]:
     )
     lines += _wrap("thesis", f"{_protocol(entry)}; shows {shows}")
     for scale in SCALES:
-        when = "~1 min" if scale == "smoke" else _duration(entry.minutes(scale))
+        when = "< 1 min" if scale == "smoke" else _duration(entry.minutes(scale))
         for i, work in enumerate(entry.work[scale]):
             lead = f"{scale:<9}{when:<10}" if i == 0 else " " * 19
             lines += textwrap.wrap(
@@ -127,8 +127,9 @@ def listing() -> str:
         "lander reproduce ID [--scale full|reduced|smoke] [--out DIR] [--ray-address A] "
         "regenerates one of "
         "these beside the thesis's numbers. Scales: full = the thesis's budget; reduced = "
-        "at most about 2 hours on 2 cores (the default); smoke = about a minute. Times are "
-        "estimates for a 2-core machine.",
+        "the most that fits in about 2 hours on 2 cores (the default; more seeds than full "
+        "where full is short); smoke = under a minute. Times are estimates for a 2-core "
+        "machine.",
         WIDTH,
     )
     body = [line for e in CATALOGUE.values() for line in describe(e)]
@@ -138,7 +139,8 @@ def listing() -> str:
 def run(args: argparse.Namespace) -> int:
     if args.id is None:
         given = [f"--{n}" for n in ("scale", "out") if getattr(args, n) is not None]
-        if given:  # (--ray-address defaults to RAY_ADDRESS, so it cannot tell)
+        given += ["--ray-address"] if getattr(args, "ray_address_typed", False) else []
+        if given:  # (RAY_ADDRESS in the environment alone is not refused)
             raise ValueError(
                 f"{' and '.join(given)} without an ID; allowed: lander reproduce ID "
                 f"[options], one of {', '.join(CATALOGUE)} (no ID and no option: the listing)"
@@ -163,6 +165,14 @@ def run(args: argparse.Namespace) -> int:
     context = RunContext(scale, stores_folder(args.out.absolute(), scale), args.ray_address, bars)
     try:
         text, _ = reproduce(args.id, context, command)
+    except KeyboardInterrupt:
+        bars.close()
+        print(
+            f"lander reproduce: interrupted; what finished is kept in {context.stores}; "
+            "run the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
     finally:
         bars.close()
     args.out.mkdir(parents=True, exist_ok=True)

@@ -50,6 +50,9 @@ class Entry:
     study: str | None = None
     """The part of its experiments' names after ``reproduce-`` (None: its ID): the IDs
     6.2-6.8 share Table 6.2's grid, ``reproduce-6-<scale>``."""
+    demonstrations: bool = False
+    """It trains from the raw-state demonstration file of the scale's stores (made on
+    first use)."""
 
     def minutes(self, scale: Scale) -> float:
         """Estimated wall time at ``scale`` on 2 cores (upstream IDs not included)."""
@@ -265,6 +268,7 @@ CATALOGUE: dict[str, Entry] = {
             ),
             {"k_demo = 0": RULES["last-100"], "k_demo = 26": RULES["last-100"]},
             after=("5.2",),
+            demonstrations=True,
             notes=(
                 "Needs the raw-state demonstration file (lander demos --state raw).",
                 "Table 5.3 gives the reward-optimised set with k + k_demo = 104; "
@@ -322,6 +326,7 @@ CATALOGUE: dict[str, Entry] = {
             ),
             {"": RULES["pareto"]},
             study="6",
+            demonstrations=True,
             notes=(
                 "Pretraining makes the raw-state demonstration file in the stores first "
                 "(as lander demos --state raw).",

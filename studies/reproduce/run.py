@@ -12,8 +12,8 @@ import time
 from pathlib import Path
 
 from studies.reproduce import eqlm_tables, eqlm_timing, searches, training
-from studies.reproduce.catalogue import check_request, study_name, upstream
-from studies.reproduce.demonstrations import run_table_5_2
+from studies.reproduce.catalogue import CATALOGUE, check_request, study_name, upstream
+from studies.reproduce.demonstrations import DEMO_FILE, run_table_5_2
 from studies.reproduce.provenance import git_commit, machine_description
 from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.table import (
@@ -42,9 +42,12 @@ def check_wired(result_id: str, scale: str) -> None:
 
 
 def held_work(result_id: str, stores: Path) -> bool:
-    """Whether ``stores`` already hold runs of ``result_id``'s experiments, or of those of
-    an ID it builds on: work that this command reads back or continues, so that its wall
-    time is not the work's. (The demonstration file, made in seconds, does not count.)"""
+    """Whether ``stores`` already hold runs of ``result_id``'s experiments or of those of
+    an ID it builds on, or the demonstration file that one of them trains from: work that
+    this command reads back or continues, so that its wall time is not the work's."""
+    ids = (*upstream(result_id), result_id)
+    if any(CATALOGUE[i].demonstrations for i in ids) and (stores / DEMO_FILE).is_file():
+        return True
     db = stores / "mlflow.db"
     if not db.is_file():  # never create a store to look into it
         return False
@@ -53,7 +56,7 @@ def held_work(result_id: str, stores: Path) -> bool:
     from studies.stores import default_tracking_uri
 
     client = MlflowClient(default_tracking_uri(stores))
-    names = [study_name(i) for i in (*upstream(result_id), result_id)]
+    names = [study_name(i) for i in ids]
     return any(
         client.search_runs([experiment.experiment_id], max_results=1)
         for experiment in client.search_experiments()

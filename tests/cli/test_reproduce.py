@@ -43,6 +43,15 @@ def test_with_no_id_it_lists_every_id_and_what_each_needs(
     assert tree_state(tmp_path) == {}
 
 
+def test_a_ray_address_from_the_environment_alone_still_lists(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")
+    result = run_main(["reproduce"], capsys)
+    assert result.code == 0, result.err
+    assert result.out.startswith("lander reproduce ID [--scale full|reduced|smoke]")
+
+
 def test_every_listed_id_has_a_runner() -> None:
     assert sorted(RUNNERS) == sorted(CATALOGUE)
 
@@ -99,6 +108,7 @@ def test_table_5_2_at_smoke_scale_has_the_thesis_column_of_the_data(
         (["reproduce", "5.2", "--out", "/proc/lander-out"], "allowed: a folder you can write"),
         (["reproduce", "--scale", "smoke"], "--scale without an ID; allowed: lander reproduce ID"),
         (["reproduce", "--out", "x"], "--out without an ID"),
+        (["reproduce", "--ray-address", "127.0.0.1:1"], "--ray-address without an ID"),
     ],
 )
 def test_bad_input_is_one_line_and_writes_nothing(

@@ -189,3 +189,37 @@ def test_sigterm_marks_the_running_trial_interrupted_and_a_rerun_resumes(tmp_pat
     complete = [t for t in after if t.state == TrialState.COMPLETE]
     assert len(complete) == 1 and complete[0].user_attrs.get("retry_of") == running[0]
     assert complete[0].params == killed.params
+
+
+def test_an_interrupted_reproduction_says_that_its_work_is_kept_and_how_to_resume(tmp_path):
+    out = tmp_path / "reproduce"
+    stores = out / "stores" / "smoke"
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local Ray
+    command = [str(LANDER), "reproduce", "4.4", "--scale", "smoke", "--out", str(out)]
+    proc = subprocess.Popen(
+        command, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env
+    )
+    try:
+        running = False
+        deadline = time.time() + 300
+        while time.time() < deadline and proc.poll() is None and not running:
+            time.sleep(0.2)
+            try:
+                study = _study(stores, "reproduce-4.4-smoke")
+            except Exception:
+                continue
+            running = any(t.state == TrialState.RUNNING for t in study.trials)
+        assert running, "the reproduction never had a running trial"
+        proc.send_signal(signal.SIGINT)  # its seed tasks are still starting their workers
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (
+        f"lander reproduce: interrupted; what finished is kept in {stores}; "
+        "run the same command to resume"
+    )
+    assert not (out / "table_4.4.md").exists()

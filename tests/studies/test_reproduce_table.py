@@ -174,10 +174,12 @@ def test_outside_a_git_checkout_the_commit_is_unknown(tmp_path) -> None:
 
 
 def test_the_wall_time_is_flagged_only_for_an_ids_own_earlier_work(tmp_path) -> None:
-    """The stores a scale's IDs share hold one ID's runs: another ID that builds on none
-    of it did all its work itself; the ID, and one that builds on it, did not."""
+    """The stores a scale's IDs share hold one ID's runs (or the demonstration file): an ID
+    that builds on none of it did all its work itself; the ID, and one that builds on it
+    (or trains on the file), did not."""
     from mlflow.tracking import MlflowClient
 
+    from studies.reproduce.demonstrations import DEMO_FILE
     from studies.reproduce.run import held_work
     from studies.stores import default_tracking_uri
 
@@ -194,3 +196,12 @@ def test_the_wall_time_is_flagged_only_for_an_ids_own_earlier_work(tmp_path) -> 
     assert [i for i in ("4.3", "4.4", "4.7", "5.4", "A.3") if held_work(i, stores)] == []
     # the chapter-6 tables share Table 6.2's grid, and each builds on it
     assert all(held_work(i, stores) for i in ("6.2", "6.3", "6.4", "6.5", "6.7", "6.8"))
+    # the demonstration file, made by one table, is read back by another that trains on it
+    others = tmp_path / "others"
+    others.mkdir()
+    (others / DEMO_FILE).write_bytes(b"")
+    assert [i for i in ("4.4", "5.2", "5.4", "6.2", "6.4", "A.3") if held_work(i, others)] == [
+        "5.4",
+        "6.2",
+        "6.4",
+    ]
