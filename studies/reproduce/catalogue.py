@@ -26,8 +26,9 @@ KDEMO_SWEEP = "lander sweep studies/specs/kdemo-grid.toml"
 
 # Network cost relative to the reward-optimised set on the shaped state (budget.py's model:
 # weights x minibatch, 70 % of a step): area 0.93, raw-area 1.43, raw-reward 2.0, raw-reward
-# with Appendix A's 147 actions 2.48, raw-reward at k + k_demo = 104 1.77, pretraining 3.82.
-AREA, RAW_AREA, RAW_REWARD, APPENDIX_A, KDEMO, PRETRAIN = 0.93, 1.43, 2.0, 2.48, 1.77, 3.82
+# with Appendix A's 147 actions 2.48, reward-optimised on the raw state (7 inputs, not 5)
+# 1.01, pretraining 3.82.
+AREA, RAW_AREA, RAW_REWARD, APPENDIX_A, KDEMO, PRETRAIN = 0.93, 1.43, 2.0, 2.48, 1.01, 3.82
 SEARCHED = 1.7
 """A search trial's mean network: three layers uniform over 50-300 units and a minibatch
 uniform over 32-128 (the chapter-4 spaces) cost 1.7 on either state."""
@@ -271,8 +272,8 @@ CATALOGUE: dict[str, Entry] = {
             demonstrations=True,
             notes=(
                 "Needs the raw-state demonstration file (lander demos --state raw).",
-                "Table 5.3 gives the reward-optimised set with k + k_demo = 104; "
-                "kdemo-grid.toml starts from the raw-reward preset.",
+                "Table 5.3's hyperparameters: the reward-optimised set of Table 4.3 (tuned "
+                "on the shaped state), on the raw state, k + k_demo = 104.",
                 "The thesis trained k_demo = 0, 26, 52, 78 and 104 for its learning curves "
                 "(Figure 5.6); the table compares 0 and 26, the two trained here at every "
                 "scale (the spec's grid runs all five).",

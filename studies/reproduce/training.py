@@ -329,7 +329,7 @@ SETUPS: tuple[TableSetup, ...] = (
     ),
     TableSetup(
         "5.4",
-        "raw-reward",
+        "reward-optimised",
         "k_demo",
         {"k_demo = 0": 0, "k_demo = 26": 26},
         {"scenario": "demonstrations", "observation": "raw"},

@@ -61,8 +61,8 @@ def test_a_grid_over_presets_starts_each_trial_from_its_own_set():
 
 @pytest.mark.parametrize("name", ["kdemo-grid.toml", "appendix-a.toml"])
 def test_a_spec_in_another_scenario_keeps_that_scenarios_thrust(name):
-    """The raw-reward preset was tuned with 11 kN lateral thrust in chapter 4; the chapter-5
-    and Appendix-A scenarios define their own (the demonstration file's action table)."""
+    """The chapter-4 presets were tuned with 11 kN lateral thrust; the chapter-5 and
+    Appendix-A scenarios define their own (the demonstration file's action table)."""
     from lander.config import make_config
 
     spec = load_spec(bundled_spec(name))

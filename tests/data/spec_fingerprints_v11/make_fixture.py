@@ -2,7 +2,8 @@
 specs in :data:`EXTRA`, as the code of commit 866fcf4 computes them.
 
 Run from the repository root at 866fcf4:
-``python tests/data/spec_fingerprints_v11/make_fixture.py``. Stored studies compare these
+``python tests/data/spec_fingerprints_v11/make_fixture.py`` (the ``kdemo-grid.toml`` entry
+was renamed ``kdemo-grid-866fcf4`` when that file's preset changed). Stored studies compare these
 values on resume, so the code must keep producing them (tests/studies/test_spec.py).
 """
 
@@ -19,8 +20,22 @@ HERE = Path(__file__).resolve().parent
 SPECS = HERE.parents[2] / "studies" / "specs"
 
 #: Specs that no bundled file covers: PPO through a registered search space, SB3's DQN on a
-#: grid, a DQN search space with every ParamSpec field, test_env and batch_total.
+#: grid, a DQN search space with every ParamSpec field, test_env and batch_total; and
+#: kdemo-grid.toml as it was bundled at 866fcf4 (its preset has since become Table 5.3's).
 EXTRA: dict[str, dict[str, Any]] = {
+    "kdemo-grid-866fcf4": {
+        "name": "kdemo-grid",
+        "kind": "grid",
+        "seeds": 8,
+        "episodes": 6000,
+        "test_episodes": 500,
+        "loss": "reward",
+        "batch_total": 104,
+        "demos": "runs/demos-raw.npz",
+        "agent": {"preset": "raw-reward"},
+        "env": {"scenario": "demonstrations", "overrides": {"observation": "raw"}},
+        "grid": {"k_demo": [0, 26, 52, 78, 104]},
+    },
     "ppo-fn": {
         "name": "p",
         "kind": "tpe",
