@@ -73,8 +73,6 @@ class TableSetup:
     """``scenario`` and environment overrides (``observation`` among them)."""
     extra: Mapping[str, Any] = field(default_factory=dict)
     """More spec fields (``batch_total``, ``test_env``, ``agent``)."""
-    demos: bool = False
-    """Trains with the scale's raw-state demonstration file."""
     seeds_per_task: int = 8
     """Seeds batched in one task (8: DQN's batching plateau; 1 for PPO)."""
     metrics: tuple[str, ...] = TERMINAL_METRICS
@@ -138,7 +136,7 @@ def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
 
     root = context.stores
     root.mkdir(parents=True, exist_ok=True)
-    demos = str(demo_file(context)) if setup.demos else None
+    demos = str(demo_file(context)) if CATALOGUE[setup.result_id].demonstrations else None
     spec = parse_spec(
         study_spec(setup, context.scale, demos), f"lander reproduce {setup.result_id}"
     )
@@ -334,7 +332,6 @@ SETUPS: tuple[TableSetup, ...] = (
         {"k_demo = 0": 0, "k_demo = 26": 26},
         {"scenario": "demonstrations", "observation": "raw"},
         {"batch_total": 104},
-        demos=True,
     ),
     TableSetup(
         "A.3",
