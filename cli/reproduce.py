@@ -151,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
     args.out = args.out or DEFAULT_OUT
     check_request(args.id, scale)  # before any work, any file or the runners' imports
     check_ray_address(args.ray_address)
+    from studies.engine.signals import raise_if_stopped, stop_acted_on, stop_signals_raise
     from studies.reproduce.run import output_name, reproduce, stores_folder
 
     command = shlex.join(["lander", "reproduce", args.id, "--scale", scale, "--out", str(args.out)])
@@ -164,8 +165,11 @@ def run(args: argparse.Namespace) -> int:
     bars = Bars()
     context = RunContext(scale, stores_folder(args.out.absolute(), scale), args.ray_address, bars)
     try:
-        text, _ = reproduce(args.id, context, command)
+        with stop_signals_raise():  # a stop swallowed outside the engine is not lost either
+            text, _ = reproduce(args.id, context, command)
+            raise_if_stopped()
     except KeyboardInterrupt:
+        stop_acted_on()
         bars.close()
         print(
             f"lander reproduce: interrupted; what finished is kept in {context.stores}; "

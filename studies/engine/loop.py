@@ -24,7 +24,13 @@ from typing import Any
 from studies.driver_lease import HEARTBEAT_S, Lease
 from studies.engine.context import Context
 from studies.engine.ray_runtime import Done, Launcher, ensure_ray, probe_address
-from studies.engine.signals import SweepInterrupted, stop_signals_ignored, stop_signals_raise
+from studies.engine.signals import (
+    SweepInterrupted,
+    raise_if_stopped,
+    stop_acted_on,
+    stop_signals_ignored,
+    stop_signals_raise,
+)
 from studies.kind import BaseKind, ExternalKind, Outcome, ProgressFn, Unit, UnitKind
 from studies.stores import default_storage, default_tracking_uri, open_storage, open_tracking
 
@@ -103,7 +109,9 @@ class Engine:
                     else:
                         assert isinstance(kind, UnitKind)
                         self._loop(kind, progress)
+                    raise_if_stopped()  # a stop swallowed on the way still stops
                 except KeyboardInterrupt:
+                    stop_acted_on()
                     with stop_signals_ignored():
                         self._cancel_all()
                         self.interrupted = kind.recover()
@@ -145,6 +153,7 @@ class Engine:
             if not self.running:
                 return
             ready, _ = ray.wait(list(self.running), num_returns=1, timeout=HEARTBEAT_S)
+            raise_if_stopped()
             for ref in ready:
                 running = self.running[ref]
                 if running.unit.streaming:

@@ -1,15 +1,23 @@
 """Ctrl-C, SIGTERM and SIGHUP stop a driver the same way: as a KeyboardInterrupt.
 
-While :func:`stop_signals_raise` is active, SIGTERM and SIGHUP raise KeyboardInterrupt in
-the main thread, so that one ``except KeyboardInterrupt`` in the engine re-queues the
-running trials whichever way the driver was stopped; :func:`stop_signals_ignored` keeps a
-second signal from cutting that clean-up short.
+While :func:`stop_signals_raise` is active, the three raise KeyboardInterrupt in the main
+thread, so that one ``except KeyboardInterrupt`` in the engine re-queues the running trials
+whichever way the driver was stopped; :func:`stop_signals_ignored` keeps a second signal
+from cutting that clean-up short.
+
+Python runs a signal's handler in whatever code the main thread is in, and an exception
+raised inside a finaliser or a weakref callback (SQLAlchemy's, MLflow's) is printed as
+"Exception ignored" and dropped. So the handler also remembers the stop, and the engine's
+loop calls :func:`raise_if_stopped` between units: a stop that was swallowed still stops.
+A command that runs more than the engine (``lander reproduce`` tests and writes tables after
+its sweeps) holds the same block around all of it and calls it once more at the end.
 """
 
 from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -28,8 +36,26 @@ _STOP_SIGNALS = tuple(
 )
 
 
+_stopped = threading.Event()
+"""Set by a stop signal's handler; cleared when the stop has been acted on."""
+
+
 def _raise_interrupt(signum: int, frame: Any) -> None:
+    _stopped.set()
     raise KeyboardInterrupt
+
+
+def raise_if_stopped() -> None:
+    """Raise the KeyboardInterrupt of a stop signal whose own was swallowed (see the module
+    docstring); does nothing when no stop is pending."""
+    if _stopped.is_set():
+        _stopped.clear()
+        raise KeyboardInterrupt
+
+
+def stop_acted_on() -> None:
+    """The pending stop, if any, has reached its ``except KeyboardInterrupt``."""
+    _stopped.clear()
 
 
 @contextlib.contextmanager
@@ -47,10 +73,33 @@ def _handled(signals: tuple[int, ...], handler: Any) -> Iterator[None]:
             signal.signal(s, previous)
 
 
-def stop_signals_raise() -> contextlib.AbstractContextManager[None]:
-    """SIGTERM/SIGHUP raise KeyboardInterrupt while the block runs (main thread only;
-    installed after ``ray.init``, which sets handlers of its own)."""
-    return _handled(_STOP_SIGNALS, _raise_interrupt)
+@contextlib.contextmanager
+def _stops_not_reported_as_ignored() -> Iterator[None]:
+    """A remembered stop that a finaliser swallowed is not printed as "Exception ignored"
+    with its traceback: it is acted on at the next turn. Anything else still is."""
+    previous = sys.unraisablehook
+
+    def hook(unraisable: Any) -> None:
+        if not (_stopped.is_set() and isinstance(unraisable.exc_value, KeyboardInterrupt)):
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+
+
+@contextlib.contextmanager
+def stop_signals_raise() -> Iterator[None]:
+    """SIGINT/SIGTERM/SIGHUP raise KeyboardInterrupt while the block runs, and are remembered
+    for :func:`raise_if_stopped` (main thread only; installed after ``ray.init``, which sets
+    handlers of its own)."""
+    with (
+        _handled((signal.SIGINT, *_STOP_SIGNALS), _raise_interrupt),
+        _stops_not_reported_as_ignored(),
+    ):
+        yield
 
 
 def _raise_sigint(signum: int, frame: Any) -> None:
@@ -71,6 +120,8 @@ def stop_signals_ignored() -> contextlib.AbstractContextManager[None]:
 
 __all__ = [
     "SweepInterrupted",
+    "raise_if_stopped",
+    "stop_acted_on",
     "stop_signals_as_sigint",
     "stop_signals_ignored",
     "stop_signals_raise",

@@ -7,6 +7,8 @@ whose loop it runs itself (Ray Tune, #16).
 
 from __future__ import annotations
 
+import signal
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -124,6 +126,33 @@ def test_a_streaming_unit_left_alone_runs_to_its_end(tmp_path):
     outcomes = Engine(kind, SweepOptions(root=tmp_path)).run()
     assert outcomes["stopped"].value == "counted 12" and not outcomes["stopped"].cancelled
     assert kind.reports["stopped"] == list(range(12))
+
+
+class _SwallowsAStop:
+    """Raises SIGINT in its finaliser, where Python drops the KeyboardInterrupt (as it does
+    in SQLAlchemy's weakref callbacks, where a Ctrl-C once went missing)."""
+
+    def __del__(self) -> None:
+        signal.raise_signal(signal.SIGINT)
+
+
+class StoppedInAFinaliser(ToyKind):
+    def on_report(self, unit: Unit, report: Any) -> bool:
+        if report == 2:
+            _SwallowsAStop()  # made and dropped at once: the stop is raised, then swallowed
+        return super().on_report(unit, report)
+
+
+def test_a_stop_swallowed_by_a_finaliser_still_stops_the_engine(tmp_path, monkeypatch):
+    printed: list[Any] = []  # what Python would print as "Exception ignored in ..."
+    monkeypatch.setattr(sys, "unraisablehook", printed.append)
+    kind = StoppedInAFinaliser(tmp_path, cancel_at=None, steps=400, alone=True)
+    with pytest.raises(SweepInterrupted):
+        Engine(kind, SweepOptions(root=tmp_path)).run()
+    assert printed == []  # the swallowed stop is acted on, not shown with a traceback
+    # It stopped at the next turn of the loop, not after the unit's 400 steps.
+    assert kind.reports["stopped"][:3] == [0, 1, 2] and len(kind.reports["stopped"]) < 40
+    assert "stopped" not in kind.outcomes
 
 
 # -------------------------------------------------------------- an external loop
