@@ -457,10 +457,15 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
             f"{kind.name}; allowed: {[kind.search_space_name]}"
         )
     try:
-        _, env = spec.configs({})
+        agent, env = spec.configs({})
         env.replace(**spec.test_env)
     except (ConfigError, ValueError) as exc:
         raise SpecError(f"{source}: overrides: {exc}") from None
+    if spec.demos is None and getattr(agent, "k_demo", 0) > 0:
+        raise SpecError(
+            f"{source}: agent: k_demo = {agent.k_demo} (preset {spec.agent.preset!r}) draws "
+            "from a demonstration file; allowed: set demos = FILE, or k_demo = 0"
+        )
     where = "grid" if spec.kind == "grid" else "search_space"
     try:
         names = (
@@ -487,11 +492,16 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
                 f"(agent.preset is {spec.agent.preset!r}); allowed: {sorted(kind.presets)}"
             )
         try:
-            spec.configs(params)
+            agent, _ = spec.configs(params)
         except (ConfigError, ValueError) as exc:
             if str(exc).startswith(f"{name} = "):  # the field itself refused the value
                 raise SpecError(f"{source}: {where}.{exc}") from None
             raise SpecError(f"{source}: {where}.{name}: the value {value!r}: {exc}") from None
+        if spec.demos is None and getattr(agent, "k_demo", 0) > 0:
+            raise SpecError(
+                f"{source}: {where}.{name}: the value {value!r} gives k_demo = {agent.k_demo}, "
+                "which draws from a demonstration file; allowed: set demos = FILE"
+            )
     return spec
 
 

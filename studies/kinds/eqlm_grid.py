@@ -64,9 +64,18 @@ class GridKind(UnitKind):
 
     def check(self) -> None:
         check_refine(self.spec, self.refine, self.extra_seeds)
-        demos = self.spec.pretrain.demos
-        if demos is not None and not Path(demos).is_file():
-            raise StudyError(f"pretrain.demos = {demos!r} does not exist")
+        from agents.config import get_preset
+
+        pre = self.spec.pretrain
+        if pre.demos is not None and not Path(pre.demos).is_file():
+            raise StudyError(f"pretrain.demos = {pre.demos!r} does not exist")
+        k_demo = get_preset(pre.preset, **pre.overrides).k_demo
+        if pre.demos is None and k_demo > 0:
+            raise StudyError(
+                f"pretrain: k_demo = {k_demo} (preset {pre.preset!r}) draws from a "
+                "demonstration file; allowed: set pretrain.demos = FILE, or k_demo = 0 in "
+                "pretrain.overrides"
+            )
 
     def open(self, ctx: Context) -> None:
         s, client = self.spec, ctx.client

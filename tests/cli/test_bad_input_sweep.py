@@ -58,6 +58,15 @@ CASES: list[tuple[list[str], str]] = [
     ),
     (["sweep", str(SPECS / "b-grid-bad-override.toml")], "pretrain.overrides: lr = -1.0"),
     (["sweep", str(SPECS / "b-grid-bad-env.toml")], "pretrain.env_overrides: observation"),
+    # k_demo > 0 draws from a demonstration file the spec must name
+    (
+        ["sweep", str(SPECS / "b-grid-kdemo-no-demos.toml")],
+        "grid.k_demo: the value 26 gives k_demo = 26, which draws from a demonstration file",
+    ),
+    (
+        ["sweep", str(SPECS / "b-grid-pretrain-no-demos.toml")],
+        "pretrain: k_demo = 8 (preset 'pretraining') draws from a demonstration file",
+    ),
     # grid-only options
     (["sweep", GRID, "--refine", "a,b"], "--refine"),
     (["sweep", GRID, "--refine", "1"], "--refine"),
