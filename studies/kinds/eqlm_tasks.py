@@ -64,9 +64,7 @@ def pretrain_task(
     p = g.pretrain
     env = make_config(p.scenario, **p.env_overrides)
     demos = load_demonstrations(p.demos) if p.demos else None
-    config = get_preset(p.preset, **p.overrides)
-    if demos is None and config.k_demo > 0:
-        config = config.replace(k_demo=0)
+    config = get_preset(p.preset, **p.overrides)  # k_demo > 0 has demos (EQLMGrid.check)
     trainer = DQNTrainer(config, env, runs, p.episodes, demos)
     while not trainer.run(max_steps=REPORT_EVERY_STEPS):
         yield sum(min(n, p.episodes) for n in trainer.episode_count)
