@@ -195,6 +195,17 @@ def run(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds)
     if args.demos is not None and not kind.accepts_demos:
         raise ValueError(f"--demos: the {kind.name} agent does not use demonstrations")
+    if args.demos is not None and getattr(agent, "k_demo", 0) == 0:
+        raise ValueError(
+            f"--demos: preset {args.preset!r} has k_demo = 0, so no demonstration would be "
+            "drawn; allowed: --agent k_demo=N with N > 0 (the thesis: k_demo=26 batch_size=78), "
+            "or no --demos"
+        )
+    if args.demos is None and getattr(agent, "k_demo", 0) > 0:
+        raise ValueError(
+            f"--demos: k_demo = {agent.k_demo} (preset {args.preset!r}) draws from a "
+            "demonstration file; allowed: --demos FILE (made by lander demos), or --agent k_demo=0"
+        )
     if args.device != "cpu" and kind.checkpoints is None:
         raise ValueError(f"--device {args.device}: the {kind.name} agent trains on cpu only")
     demos = load_demonstrations(args.demos) if args.demos is not None else None

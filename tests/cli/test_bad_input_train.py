@@ -8,6 +8,7 @@ from tests.cli.helpers import run_main, tree_state
 
 TINY = ["--episodes", "1", "--seeds", "0", "--test-episodes", "0"]
 TRAIN = ["train", "--out", "run", *TINY]
+DEMO_AGENT = ["--agent", "k_demo=26", "--agent", "batch_size=78"]
 
 CASES = [
     (["train", "--out", "run", "--checkpoint-every", "0", *TINY], "--checkpoint-every"),
@@ -26,7 +27,13 @@ CASES = [
     ([*TRAIN, "--agent", "nokey"], "--agent 'nokey': expected KEY=VALUE"),
     ([*TRAIN, "--env", "foo=1"], "unknown environment field(s) ['foo']"),
     ([*TRAIN, "--demos", "missing.npz"], "missing.npz: no such file"),
-    ([*TRAIN, "--demos", "empty.npz"], "empty.npz: not a demonstration file"),
+    ([*TRAIN, *DEMO_AGENT, "--demos", "empty.npz"], "empty.npz: not a demonstration file"),
+    ([*TRAIN, "--demos", "demos.npz"], "k_demo = 0, so no demonstration would be drawn"),
+    (
+        [*TRAIN, *DEMO_AGENT],
+        "--demos: k_demo = 26 (preset 'reward-optimised') draws from a demonstration",
+    ),
+    ([*TRAIN, "--preset", "pretraining"], "k_demo = 26 (preset 'pretraining') draws from a"),
     ([*TRAIN, "--env", 'scenario="moon"'], "--env scenario=...: set it with --scenario"),
     ([*TRAIN, "--env", 'observation="raw"'], "--env observation=...: set it with --state"),
     ([*TRAIN, "--state", "bad"], "--state"),
