@@ -129,8 +129,9 @@ def listing() -> str:
         "these beside the thesis's numbers. Scales: full = the thesis's budget; reduced = "
         "the most that fits in about 2 hours on 2 cores (the default; more seeds than full "
         "where full is short); smoke = under a minute. Times are estimates for a 2-core "
-        "Intel Xeon; on an AMD EPYC the tables that batch 8 DQN seeds per process took up "
-        "to 2.3 times as long (BENCHMARKS.md).",
+        "Intel Xeon. On an AMD EPYC, batching seeds gains less (BENCHMARKS.md): Table 5.4, "
+        "8 seeds per process like 4.4 and A.3, took 2.3 times its estimate there, partly "
+        "beside other work.",
         WIDTH,
     )
     body = [line for e in CATALOGUE.values() for line in describe(e)]

@@ -64,6 +64,8 @@ class Demonstrations:
                 + f") differs from the environment's ({ours.shape[0]} actions, "
                 f"tmax_xy_n={config.tmax_xy_n}, tz_max_n={config.tz_max_n}, "
                 f"n_levels={config.n_levels})"
+                + "; allowed: the thrusts the file was made with (`lander demos` makes "
+                f"chapter 5's: scenario {made.get('scenario', 'demonstrations')!r})"
             )
 
 

@@ -340,8 +340,13 @@ class StudySpec(_Model):
         if kind.layers is not None:
             agent_over[kind.layers] = tuple(layers or ())
         if self.batch_total is not None and kind.accepts_demos:
-            k_demo = agent_over.get("k_demo", kind.make_config(preset).k_demo)
-            agent_over["batch_size"] = self.batch_total - int(k_demo)
+            k_demo = int(agent_over.get("k_demo", kind.make_config(preset).k_demo))
+            if k_demo > self.batch_total:
+                raise ValueError(
+                    f"k_demo = {k_demo} is more than batch_total = {self.batch_total}, the "
+                    f"minibatch it is part of; allowed: 0 to {self.batch_total}"
+                )
+            agent_over["batch_size"] = self.batch_total - k_demo
         return kind.make_config(preset, agent_over), make_config(self.scenario, **env_over)
 
     def fingerprint(self) -> dict[str, Any]:

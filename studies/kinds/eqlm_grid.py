@@ -69,6 +69,15 @@ class GridKind(UnitKind):
         pre = self.spec.pretrain
         if pre.demos is not None and not Path(pre.demos).is_file():
             raise StudyError(f"pretrain.demos = {pre.demos!r} does not exist")
+        if pre.demos is not None:
+            from lander.config import make_config
+            from lander.demo_file import DemoFileError, load_demonstrations
+
+            try:
+                env = make_config(pre.scenario, **pre.env_overrides)
+                load_demonstrations(pre.demos).check_compatible(env)
+            except DemoFileError as exc:
+                raise StudyError(f"pretrain.demos = {pre.demos!r}: {exc}") from None
         k_demo = get_preset(pre.preset, **pre.overrides).k_demo
         if pre.demos is None and k_demo > 0:
             raise StudyError(

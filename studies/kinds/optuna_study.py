@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,24 @@ from studies.stores import mask_url
 #: How often a trial is asked again when the sampler proposes a finished configuration.
 MAX_REASKS = 10
 FINGERPRINT_ATTR = "lander_fingerprint"
+
+
+def check_demonstrations(spec: StudySpec) -> None:
+    """The spec's demonstration file exists and fits the environment its trials train in,
+    before any work: a file that does not fit would fail every trial of the study."""
+    if spec.demos is None:
+        return
+    if not Path(spec.demos).is_file():
+        raise StudyError(
+            f"spec {spec.name!r}: demos = {spec.demos!r} does not exist "
+            "(make it with `lander demos --out FILE`)"
+        )
+    from lander.demo_file import DemoFileError, load_demonstrations
+
+    try:
+        load_demonstrations(spec.demos).check_compatible(spec.configs({})[1])
+    except DemoFileError as exc:
+        raise StudyError(f"spec {spec.name!r}: demos = {spec.demos!r}: {exc}") from None
 
 
 def sampler_seed(spec_seed: int, n_trials_stored: int) -> int:

@@ -25,7 +25,6 @@ import dataclasses
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import optuna
@@ -35,9 +34,15 @@ from optuna.trial import FrozenTrial, TrialState
 from agents.population import PopulationBounds
 from lander.vocabulary import TAG_PARENT, TAG_PRUNED
 from studies.engine.ray_runtime import DeviceUnit, check_gpus
-from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
-from studies.kinds.optuna_study import ask_new, counted, grid_done, load_study, tell
+from studies.kinds.optuna_study import (
+    ask_new,
+    check_demonstrations,
+    counted,
+    grid_done,
+    load_study,
+    tell,
+)
 from studies.kinds.seed_tasks import mark_reported, seed_tasks, seed_unit, training_detail
 from studies.kinds.trial_runs import close_interrupted_run, close_trial_run, open_trial_run
 from studies.losses import bootstrap_random_state, trial_loss
@@ -124,12 +129,7 @@ class OptunaKind(UnitKind):
         """What the study's padded programs pad to (made at the first program)."""
 
     def check(self) -> None:
-        spec = self.spec
-        if spec.demos is not None and not Path(spec.demos).is_file():
-            raise StudyError(
-                f"spec {spec.name!r}: demos = {spec.demos!r} does not exist "
-                "(make it with `lander demos --out FILE`)"
-            )
+        check_demonstrations(self.spec)
 
     def open(self, ctx: Context) -> None:
         assert ctx.storage_url is not None  # the engine opens a storage for this kind

@@ -23,7 +23,6 @@ Ray (local or ``--ray-address``), signals and progress, as for every study.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from lander.vocabulary import (
@@ -38,7 +37,7 @@ from lander.vocabulary import (
 from studies.engine.signals import stop_signals_as_sigint
 from studies.errors import StudyError
 from studies.kind import ExternalKind, ProgressFn
-from studies.kinds.optuna_study import load_study
+from studies.kinds.optuna_study import check_demonstrations, load_study
 from studies.kinds.pbt_runs import (
     DONE,
     fail_member_run,
@@ -89,12 +88,7 @@ class PBTKind(ExternalKind):
         self.parent_runs: dict[int, str] = {}
 
     def check(self) -> None:
-        spec = self.spec
-        if spec.demos is not None and not Path(spec.demos).is_file():
-            raise StudyError(
-                f"spec {spec.name!r}: demos = {spec.demos!r} does not exist "
-                "(make it with `lander demos --out FILE`)"
-            )
+        check_demonstrations(self.spec)
 
     def open(self, ctx: Context) -> None:
         assert ctx.storage_url is not None

@@ -163,3 +163,43 @@ def test_a_bad_ray_address_from_the_environment_is_named_as_such(
     monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")
     line = _check(["sweep", spec], "RAY_ADDRESS 127.0.0.1:1 cannot be reached", tmp_path, capsys)
     assert "--ray-address" not in line
+
+
+SHAPED_DEMOS = Path(__file__).parents[1] / "data" / "dqn_regression_v1" / "demos.npz"
+"""A demonstration file of the shaped state (5 components), chapter 4's action table."""
+
+
+@pytest.mark.parametrize(
+    ("spec_body", "fragment"),
+    [
+        (  # a raw-state study given a shaped-state file: every trial would fail
+            'kind = "grid"\n[env]\noverrides = { observation = "raw" }\n',
+            "observations are 'shaped' with 5 components, the environment's are 'raw' with 7",
+        ),
+        (  # chapter 5's action table (10.6 kN lateral) against the file's 11 kN
+            'kind = "grid"\n[env]\nscenario = "demonstrations"\n',
+            "its action table (27 actions",
+        ),
+        (
+            'kind = "pbt"\n[env]\noverrides = { observation = "raw" }\n'
+            "[pbt]\npopulation = 2\ninterval_episodes = 1\n"
+            '[search_space]\nlr = { type = "float", low = 1e-4, high = 1e-3, log = true }\n',
+            "observations are 'shaped' with 5 components",
+        ),
+    ],
+    ids=["observation", "action-table", "pbt"],
+)
+def test_a_demonstration_file_that_does_not_fit_is_refused_before_work(
+    spec_body: str,
+    fragment: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    head = f'name = "misfit"\nseeds = 1\nepisodes = 2\ndemos = "{SHAPED_DEMOS}"\n'
+    agent = '[agent]\npreset = "reward-optimised"\n'
+    grid = "[grid]\nk_demo = [0, 26]\nbatch_size = [78]\n" if '"grid"' in spec_body else ""
+    (tmp_path / "misfit.toml").write_text(head + spec_body.replace("[env]", agent + "[env]") + grid)
+    _check(["sweep", "misfit.toml"], fragment, tmp_path, capsys)
