@@ -106,6 +106,18 @@ def test_a_grid_preset_of_another_agent_kind_is_refused():
         ({"n_trials": None}, "n_trials"),
         ({"loss": "mse"}, "loss"),
         ({"colour": "red"}, "colour"),
+        (  # k_demo is part of the batch_total minibatch, so it cannot exceed it
+            {
+                "demos": "d.npz",
+                "batch_total": 104,
+                "search_space": {"k_demo": {"type": "int", "low": 0, "high": 200}},
+            },
+            r"search_space.k_demo = 200 is more than batch_total = 104, .*allowed: 0 to 104",
+        ),
+        (
+            {"search_space": {"k_demo": {"type": "int", "low": 0, "high": 26}}},
+            r"search_space.k_demo: the value 26 gives k_demo = 26, which draws from a demo",
+        ),
     ],
 )
 def test_bad_specs(change, match):
