@@ -43,6 +43,8 @@ def port(text: str) -> int:
 def existing_file(text: str) -> Path:
     """A path that must name an existing file."""
     path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder; allowed: a file")
     if not path.is_file():
         raise argparse.ArgumentTypeError(f"{text}: no such file")
     return path

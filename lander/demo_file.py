@@ -97,14 +97,31 @@ def save_demonstrations(
 def load_demonstrations(path: str | Path) -> Demonstrations:
     """Read a file written by :func:`save_demonstrations` (never unpickles)."""
     path = Path(path)
+    if path.is_dir():
+        raise DemoFileError(f"demonstration file {str(path)!r} is a folder")
     if not path.is_file():
-        raise DemoFileError(f"demonstration file {str(path)!r} does not exist")
+        raise DemoFileError(
+            f"demonstration file {str(path)!r} does not exist (make one with `lander demos`)"
+        )
     try:
         with np.load(path, allow_pickle=False) as data:
+            missing = [name for name in (*FIELDS, "metadata") if name not in data.files]
+            if missing:
+                raise DemoFileError(
+                    f"{path}: not a demonstration file (no {', '.join(missing)} array; "
+                    "`lander demos` writes one)"
+                )
             arrays = {name: data[name] for name in FIELDS}
             metadata = json.loads(str(data["metadata"]))
-    except (KeyError, ValueError, OSError, EOFError) as exc:  # EOFError: an empty file
-        raise DemoFileError(f"{path}: not a demonstration file ({exc or 'empty'})") from exc
+    except DemoFileError:
+        raise
+    except (ValueError, OSError, EOFError) as exc:  # EOFError: an empty file
+        why = "empty" if isinstance(exc, EOFError) or path.stat().st_size == 0 else "unreadable"
+        if "pickle" in str(exc):
+            why = "it holds pickled objects, which are never loaded"
+        raise DemoFileError(
+            f"{path}: not a demonstration file ({why}; `lander demos` writes one)"
+        ) from exc
     n = arrays["obs"].shape[0]
     if n == 0 or any(a.shape[0] != n for a in arrays.values()):
         raise DemoFileError(f"{path}: arrays are empty or of different lengths")
@@ -119,10 +136,19 @@ def load_demonstrations(path: str | Path) -> Demonstrations:
     )
 
 
+def load_for(path: str | Path, config: EnvConfig) -> Demonstrations:
+    """The demonstrations in ``path``, refused (:class:`DemoFileError`) unless they exist,
+    read as a demonstration file and fit ``config``'s spaces."""
+    demos = load_demonstrations(path)
+    demos.check_compatible(config)
+    return demos
+
+
 __all__ = [
     "DemoFileError",
     "Demonstrations",
     "load_demonstrations",
+    "load_for",
     "metadata_for",
     "save_demonstrations",
 ]

@@ -466,11 +466,15 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         env.replace(**spec.test_env)
     except (ConfigError, ValueError) as exc:
         raise SpecError(f"{source}: overrides: {exc}") from None
-    if spec.demos is None and getattr(agent, "k_demo", 0) > 0:
-        raise SpecError(
-            f"{source}: agent: k_demo = {agent.k_demo} (preset {spec.agent.preset!r}) draws "
-            "from a demonstration file; allowed: set demos = FILE, or k_demo = 0"
-        )
+
+    def refuse_k_demo_without_demos(agent: Any, what: str) -> None:
+        if spec.demos is None and getattr(agent, "k_demo", 0) > 0:
+            raise SpecError(
+                f"{source}: {what} gives k_demo = {agent.k_demo}, which draws from a "
+                "demonstration file; allowed: set demos = FILE, or k_demo = 0"
+            )
+
+    refuse_k_demo_without_demos(agent, f"agent: preset {spec.agent.preset!r}")
     where = "grid" if spec.kind == "grid" else "search_space"
     try:
         names = (
@@ -502,11 +506,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
             if str(exc).startswith(f"{name} = "):  # the field itself refused the value
                 raise SpecError(f"{source}: {where}.{exc}") from None
             raise SpecError(f"{source}: {where}.{name}: the value {value!r}: {exc}") from None
-        if spec.demos is None and getattr(agent, "k_demo", 0) > 0:
-            raise SpecError(
-                f"{source}: {where}.{name}: the value {value!r} gives k_demo = {agent.k_demo}, "
-                "which draws from a demonstration file; allowed: set demos = FILE"
-            )
+        refuse_k_demo_without_demos(agent, f"{where}.{name}: the value {value!r}")
     return spec
 
 

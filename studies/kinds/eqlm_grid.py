@@ -12,7 +12,6 @@ computes what its first run would have.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from lander.vocabulary import (
@@ -67,15 +66,12 @@ class GridKind(UnitKind):
         from agents.config import get_preset
 
         pre = self.spec.pretrain
-        if pre.demos is not None and not Path(pre.demos).is_file():
-            raise StudyError(f"pretrain.demos = {pre.demos!r} does not exist")
         if pre.demos is not None:
             from lander.config import make_config
-            from lander.demo_file import DemoFileError, load_demonstrations
+            from lander.demo_file import DemoFileError, load_for
 
             try:
-                env = make_config(pre.scenario, **pre.env_overrides)
-                load_demonstrations(pre.demos).check_compatible(env)
+                load_for(pre.demos, make_config(pre.scenario, **pre.env_overrides))
             except DemoFileError as exc:
                 raise StudyError(f"pretrain.demos = {pre.demos!r}: {exc}") from None
         k_demo = get_preset(pre.preset, **pre.overrides).k_demo

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import itertools
 import warnings
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,15 +31,10 @@ def check_demonstrations(spec: StudySpec) -> None:
     before any work: a file that does not fit would fail every trial of the study."""
     if spec.demos is None:
         return
-    if not Path(spec.demos).is_file():
-        raise StudyError(
-            f"spec {spec.name!r}: demos = {spec.demos!r} does not exist "
-            "(make it with `lander demos --out FILE`)"
-        )
-    from lander.demo_file import DemoFileError, load_demonstrations
+    from lander.demo_file import DemoFileError, load_for
 
     try:
-        load_demonstrations(spec.demos).check_compatible(spec.configs({})[1])
+        load_for(spec.demos, spec.configs({})[1])
     except DemoFileError as exc:
         raise StudyError(f"spec {spec.name!r}: demos = {spec.demos!r}: {exc}") from None
 

@@ -48,3 +48,12 @@ def tree_state(root: Path) -> dict[str, str]:
             digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
             state[os.path.relpath(path, root)] = digest
     return state
+
+
+def write_pickled_demos(path: Path) -> None:
+    """A file with every array of a demonstration file, its observations pickled objects."""
+    import numpy as np
+
+    z = np.zeros(1)
+    obs = np.array([{"a": 1}], dtype=object)
+    np.savez(path, obs=obs, action=z, reward=z, next_obs=z, terminated=z, metadata=np.array("{}"))

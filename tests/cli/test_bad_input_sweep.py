@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from tests.cli.helpers import run_main, tree_state
+from tests.cli.helpers import run_main, tree_state, write_pickled_demos
 
 # A refusal is immediate; a command that instead waits on an unreachable store (MLflow
 # retries for minutes) is stopped here and fails, rather than passing late.
@@ -203,3 +204,35 @@ def test_a_demonstration_file_that_does_not_fit_is_refused_before_work(
     grid = "[grid]\nk_demo = [0, 26]\nbatch_size = [78]\n" if '"grid"' in spec_body else ""
     (tmp_path / "misfit.toml").write_text(head + spec_body.replace("[env]", agent + "[env]") + grid)
     _check(["sweep", "misfit.toml"], fragment, tmp_path, capsys)
+
+
+@pytest.mark.parametrize(
+    ("demos", "fragment"),
+    [
+        ("missing.npz", "demonstration file 'missing.npz' does not exist (make one with"),
+        ("afolder", "demonstration file 'afolder' is a folder"),
+        ("pickled.npz", "pickled.npz: not a demonstration file (it holds pickled objects"),
+        (
+            "partial.npz",
+            "partial.npz: not a demonstration file (no obs, reward, next_obs, terminated,",
+        ),
+    ],
+    ids=["missing", "folder", "pickled", "partial"],
+)
+def test_a_demos_path_that_is_not_a_demonstration_file_is_named(
+    demos: str,
+    fragment: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    (tmp_path / "afolder").mkdir()
+    write_pickled_demos(tmp_path / "pickled.npz")
+    np.savez(tmp_path / "partial.npz", action=np.zeros(3))
+    (tmp_path / "bad.toml").write_text(
+        f'name = "bad"\nkind = "grid"\nseeds = 1\nepisodes = 2\ndemos = "{demos}"\n'
+        '[agent]\npreset = "reward-optimised"\n[grid]\nk_demo = [26]\nbatch_size = [78]\n'
+    )
+    _check(["sweep", "bad.toml"], f"demos = {demos!r}: {fragment}", tmp_path, capsys)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.cli.helpers import run_main, tree_state
+from tests.cli.helpers import run_main, tree_state, write_pickled_demos
 
 TINY = ["--episodes", "1", "--seeds", "0", "--test-episodes", "0"]
 TRAIN = ["train", "--out", "run", *TINY]
@@ -27,7 +27,9 @@ CASES = [
     ([*TRAIN, "--agent", "nokey"], "--agent 'nokey': expected KEY=VALUE"),
     ([*TRAIN, "--env", "foo=1"], "unknown environment field(s) ['foo']"),
     ([*TRAIN, "--demos", "missing.npz"], "missing.npz: no such file"),
-    ([*TRAIN, *DEMO_AGENT, "--demos", "empty.npz"], "empty.npz: not a demonstration file"),
+    ([*TRAIN, *DEMO_AGENT, "--demos", "empty.npz"], "empty.npz: not a demonstration file (empty"),
+    ([*TRAIN, *DEMO_AGENT, "--demos", "afolder"], "--demos: afolder is a folder; allowed: a file"),
+    ([*TRAIN, *DEMO_AGENT, "--demos", "pickled.npz"], "(it holds pickled objects"),
     ([*TRAIN, "--demos", "demos.npz"], "k_demo = 0, so no demonstration would be drawn"),
     (
         [*TRAIN, *DEMO_AGENT],
@@ -64,6 +66,7 @@ def test_bad_input_is_one_line_and_changes_nothing(argv, fragment, tmp_path, mon
     (tmp_path / "afolder").mkdir()
     (tmp_path / "demos.npz").write_bytes(b"not checked before the agent")
     (tmp_path / "empty.npz").write_bytes(b"")
+    write_pickled_demos(tmp_path / "pickled.npz")
     before = tree_state(tmp_path)
     outcome = run_main(argv, capsys)
     assert outcome.code == 2, outcome.err

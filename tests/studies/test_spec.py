@@ -118,6 +118,10 @@ def test_a_grid_preset_of_another_agent_kind_is_refused():
             {"search_space": {"k_demo": {"type": "int", "low": 0, "high": 26}}},
             r"search_space.k_demo: the value 26 gives k_demo = 26, which draws from a demo",
         ),
+        (
+            {"agent": {"preset": "pretraining"}},
+            r"agent: preset 'pretraining' gives k_demo = 26, which draws from a demonstration",
+        ),
     ],
 )
 def test_bad_specs(change, match):
