@@ -164,9 +164,15 @@ def run(args: argparse.Namespace) -> int:
     driver = StudyDriver(spec, sweep_options)
     trials = driver.trials
     if trials.nothing_to_run():
+        failed = f", {trials.failed()} of them failed (see `lander ui`)" if trials.failed() else ""
+        more = (
+            "a grid runs each point once: name the spec anew to run it again"
+            if spec.kind == "grid"
+            else "raise --n-trials to run more"
+        )
         print(
-            f"study {spec.name!r} already has {trials.counted()} of {trials.n_trials} trials; "
-            "nothing to run (raise --n-trials to run more)"
+            f"study {spec.name!r} already has {trials.counted()} of {trials.n_trials} "
+            f"trials{failed}; nothing to run ({more})"
         )
         return 0
     assert trials.study is not None

@@ -19,7 +19,7 @@ from pathlib import Path
 import optuna
 import ray
 from mlflow.tracking import MlflowClient
-from optuna.distributions import BaseDistribution, FloatDistribution
+from optuna.distributions import BaseDistribution, CategoricalDistribution, FloatDistribution
 from optuna.trial import TrialState, create_trial
 
 from studies.engine import StudyDriver, SweepOptions, open_storage
@@ -103,6 +103,31 @@ def test_a_finished_study_says_nothing_to_run_without_ray(tmp_path, capsys):
     assert _stderr_lines(outcome.err) == []  # no progress bar
     assert not ray.is_initialized()
     assert tree_state(tmp_path) == before
+
+
+def test_a_grid_whose_points_all_ran_says_so_and_how_many_failed(tmp_path, capsys):
+    spec = tmp_path / "g.toml"
+    spec.write_text(
+        'name = "g"\nkind = "grid"\nseeds = 1\nepisodes = 2\n[grid]\nlr = [1e-3, 2e-3]\n'
+    )
+    study = _create(tmp_path, spec)
+    dists: dict[str, BaseDistribution] = {"lr": CategoricalDistribution([1e-3, 2e-3])}
+    for lr, state in ((1e-3, TrialState.FAIL), (2e-3, TrialState.COMPLETE)):
+        study.add_trial(
+            create_trial(
+                params={"lr": lr},
+                distributions=dists,
+                state=state,
+                value=None if state == TrialState.FAIL else 1.0,
+            )
+        )
+    outcome = run_main(["sweep", str(spec), "--root", str(tmp_path)], capsys)
+    assert outcome.code == 0, outcome.err
+    assert outcome.out.strip().splitlines() == [
+        "study 'g' already has 2 of 2 trials, 1 of them failed (see `lander ui`); nothing to "
+        "run (a grid runs each point once: name the spec anew to run it again)"
+    ]
+    assert not ray.is_initialized()
 
 
 SLOW = """
