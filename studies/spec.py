@@ -466,8 +466,16 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         env.replace(**spec.test_env)
     except (ConfigError, ValueError) as exc:
         raise SpecError(f"{source}: overrides: {exc}") from None
+    if spec.demos is not None and not kind.accepts_demos:
+        raise SpecError(
+            f"{source}: demos: the {kind.name} agent does not use demonstrations; allowed: "
+            "no demos"
+        )
+    drawing: list[int] = []  # the k_demo > 0 that trials can get
 
     def refuse_k_demo_without_demos(agent: Any, what: str) -> None:
+        if getattr(agent, "k_demo", 0) > 0:
+            drawing.append(agent.k_demo)
         if spec.demos is None and getattr(agent, "k_demo", 0) > 0:
             raise SpecError(
                 f"{source}: {what} gives k_demo = {agent.k_demo}, which draws from a "
@@ -507,6 +515,11 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
                 raise SpecError(f"{source}: {where}.{exc}") from None
             raise SpecError(f"{source}: {where}.{name}: the value {value!r}: {exc}") from None
         refuse_k_demo_without_demos(agent, f"{where}.{name}: the value {value!r}")
+    if spec.demos is not None and not drawing:
+        raise SpecError(
+            f"{source}: demos: every trial has k_demo = 0, so no demonstration would be "
+            "drawn; allowed: k_demo > 0 in agent.overrides, grid or search_space, or no demos"
+        )
     return spec
 
 

@@ -202,6 +202,8 @@ def test_a_demonstration_file_that_does_not_fit_is_refused_before_work(
     head = f'name = "misfit"\nseeds = 1\nepisodes = 2\ndemos = "{SHAPED_DEMOS}"\n'
     agent = '[agent]\npreset = "reward-optimised"\n'
     grid = "[grid]\nk_demo = [0, 26]\nbatch_size = [78]\n" if '"grid"' in spec_body else ""
+    if not grid:  # the population draws 26 demonstrations per minibatch
+        agent += "overrides = { k_demo = 26, batch_size = 78 }\n"
     (tmp_path / "misfit.toml").write_text(head + spec_body.replace("[env]", agent + "[env]") + grid)
     _check(["sweep", "misfit.toml"], fragment, tmp_path, capsys)
 

@@ -347,7 +347,10 @@ def test_a_diverged_seed_fails_its_trial_with_the_reason(tmp_path):
 
 
 def test_missing_demonstration_file_is_reported_before_work(tmp_path):
-    spec = parse_spec({**TINY, "name": "nodemos", "demos": str(tmp_path / "none.npz")})
+    agent = {"preset": "untuned", "overrides": {**TINY["agent"]["overrides"], "k_demo": 2}}
+    spec = parse_spec(
+        {**TINY, "name": "nodemos", "agent": agent, "demos": str(tmp_path / "none.npz")}
+    )
     with pytest.raises(StudyError, match=r"none\.npz"):
         StudyDriver(spec, SweepOptions(root=tmp_path))
     assert not (tmp_path / "optuna.db").exists()

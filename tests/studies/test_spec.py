@@ -122,6 +122,14 @@ def test_a_grid_preset_of_another_agent_kind_is_refused():
             {"agent": {"preset": "pretraining"}},
             r"agent: preset 'pretraining' gives k_demo = 26, which draws from a demonstration",
         ),
+        (  # a file no trial draws from
+            {"demos": "d.npz", "search_space": {"k_demo": {"type": "int", "low": 0, "high": 0}}},
+            r"demos: every trial has k_demo = 0, so no demonstration would be drawn; allowed",
+        ),
+        (
+            {"demos": "d.npz", "agent": {"preset": "ppo-default"}},
+            r"demos: the ppo agent does not use demonstrations; allowed: no demos",
+        ),
     ],
 )
 def test_bad_specs(change, match):
@@ -182,7 +190,6 @@ def test_bad_files(tmp_path):
         ({"bootstrap": {"confidence": 0.9}}, "bootstrap"),
         ({"loss_last_n": 100}, "loss_last_n"),
         ({"batch_total": 104}, "batch_total"),
-        ({"demos": "other/demos.npz"}, "demos"),
         ({"episodes": 6}, "episodes"),
     ],
 )
@@ -208,9 +215,19 @@ def test_fingerprint_covers_the_grid_and_the_search_space_function():
     assert parse_spec(ppo).fingerprint()["search_space_fn"] == "sample_ppo_params"
 
 
+WITH_DEMOS = {**BASE, "agent": {"preset": "pretraining"}, "demos": "runs/demos.npz"}
+"""A spec whose trials draw 26 of each minibatch from its demonstration file."""
+
+
+def test_fingerprint_covers_the_demonstration_file():
+    base = parse_spec(WITH_DEMOS).fingerprint()
+    changed = parse_spec({**WITH_DEMOS, "demos": "runs/other.npz"}).fingerprint()
+    assert [k for k in base if base[k] != changed[k]] == ["demos"]
+
+
 def test_the_demos_fingerprint_is_the_file_name_only():
-    a = parse_spec({**BASE, "demos": "/home/me/demos.npz"}).fingerprint()
-    b = parse_spec({**BASE, "demos": "/elsewhere/demos.npz"}).fingerprint()
+    a = parse_spec({**WITH_DEMOS, "demos": "/home/me/demos.npz"}).fingerprint()
+    b = parse_spec({**WITH_DEMOS, "demos": "/elsewhere/demos.npz"}).fingerprint()
     assert a == b and a["demos"] == "demos.npz"
 
 
