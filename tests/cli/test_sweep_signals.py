@@ -1,7 +1,8 @@
 """``lander sweep`` refuses and finishes without Ray, and stops cleanly on SIGTERM.
 
 No ``local_ray`` fixture in this module on purpose: the in-process tests check that the
-command never initialised Ray in this process.
+command never initialised Ray in this process (the SIGTERM test starts Ray as a user's
+sweep does, and shuts it down).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -156,60 +158,65 @@ threads_per_task = 1
 """
 
 
-def test_sigterm_marks_the_running_trial_interrupted_and_a_rerun_resumes(tmp_path):
+def test_sigterm_marks_the_running_trial_interrupted_and_a_rerun_resumes(
+    tmp_path, capsys, monkeypatch
+):
+    """In this process, so that it costs no Ray of its own twice over; the subprocess test
+    below sends a signal to a real ``lander`` process."""
     spec = tmp_path / "sigterm.toml"
     spec.write_text(SLOW)
-    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local Ray
-    command = [str(LANDER), "sweep", str(spec), "--root", str(tmp_path)]
-    proc = subprocess.Popen(
-        command,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        start_new_session=True,
-    )
-    try:
-        running: list[int] = []
-        watcher = None
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)  # a local Ray, as a user gets
+    argv = ["sweep", str(spec), "--root", str(tmp_path)]
+    stray: list[int] = []  # a SIGTERM that came after the engine had let go of it
+    previous = signal.signal(signal.SIGTERM, lambda *_: stray.append(1))
+    running: list[int] = []
+
+    def terminate_once_training() -> None:
         deadline = time.time() + 300
-        while time.time() < deadline and proc.poll() is None and not running:
+        while time.time() < deadline and not running:
             time.sleep(0.5)
             try:
-                watcher = watcher or open_storage(f"sqlite:///{tmp_path}/optuna.db")
-                trials = optuna.load_study(study_name="sigterm", storage=watcher).trials
+                trials = _study(tmp_path, "sigterm").trials
             except Exception:
                 continue
-            running = [t.number for t in trials if t.state == TrialState.RUNNING]
+            running.extend(t.number for t in trials if t.state == TrialState.RUNNING)
+        if running:
+            time.sleep(2.0)  # the trial's Ray task is training now
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    watcher = threading.Thread(target=terminate_once_training, daemon=True)
+    watcher.start()
+    try:
+        outcome = run_main(argv, capsys)
+        watcher.join(timeout=60)
         assert running, "the sweep never had a running trial"
-        time.sleep(2.0)  # the trial's Ray task is training now
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=120)
+        assert stray == [], "the trial ended before the SIGTERM came"
+        assert outcome.code == 130, outcome.err[-3000:]
+        assert not ray.is_initialized()  # the Ray it started is shut down
+        err = outcome.err
+        assert "SIGTERM received" not in err and "Traceback" not in err
+        assert "resuming" not in err  # a new study
+        assert err.strip().splitlines()[-1] == (
+            "lander sweep: interrupted; 1 running trials marked interrupted and re-queued; "
+            "run the same command to resume"
+        )
+        study = _study(tmp_path, "sigterm")
+        killed = study.trials[running[0]]
+        assert killed.state == TrialState.FAIL and killed.user_attrs.get("interrupted") is True
+        assert study.user_attrs.get("lander_lease") is None  # released
+        assert [t.state for t in study.trials[1:]] == [TrialState.WAITING]  # re-queued
+        client = MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
+        parent = client.get_run(killed.user_attrs["mlflow_run_id"])
+        assert parent.info.status == "KILLED"
+        assert parent.data.tags.get("lander.interrupted") == "true"
+        # The same command again finishes the study: one counted trial, the retried one.
+        again = run_main(argv, capsys)
+        assert again.code == 0, again.err[-3000:]
+        # it says that it resumes, and from where (the interrupted trial does not count)
+        assert again.err.startswith("study 'sigterm': resuming with 0 of "), again.err[:300]
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 130, err[-3000:]
-    assert "SIGTERM received" not in err and "Traceback" not in err
-    assert "resuming" not in err  # a new study
-    assert err.strip().splitlines()[-1] == (
-        "lander sweep: interrupted; 1 running trials marked interrupted and re-queued; "
-        "run the same command to resume"
-    )
-    study = _study(tmp_path, "sigterm")
-    killed = study.trials[running[0]]
-    assert killed.state == TrialState.FAIL and killed.user_attrs.get("interrupted") is True
-    assert study.user_attrs.get("lander_lease") is None  # released
-    assert [t.state for t in study.trials[1:]] == [TrialState.WAITING]  # re-queued
-    client = MlflowClient(f"sqlite:///{tmp_path}/mlflow.db")
-    parent = client.get_run(killed.user_attrs["mlflow_run_id"])
-    assert parent.info.status == "KILLED"
-    assert parent.data.tags.get("lander.interrupted") == "true"
-    # The same command again finishes the study: one counted trial, the retried one.
-    again = subprocess.run(command, capture_output=True, text=True, env=env, timeout=300)
-    assert again.returncode == 0, again.stderr[-3000:]
-    # it says that it resumes, and from where (the interrupted trial does not count)
-    assert again.stderr.startswith("study 'sigterm': resuming with 0 of "), again.stderr[:300]
+        signal.signal(signal.SIGTERM, previous)
+        ray.shutdown()
     after = _study(tmp_path, "sigterm").trials
     complete = [t for t in after if t.state == TrialState.COMPLETE]
     assert len(complete) == 1 and complete[0].user_attrs.get("retry_of") == running[0]
