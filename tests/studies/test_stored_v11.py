@@ -17,11 +17,8 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
 import shutil
 import sqlite3
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +27,7 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from lander.vocabulary import stored_scheme
+from tests.cli.helpers import run_main
 
 REPO = Path(__file__).resolve().parents[2]
 FIXTURE = REPO / "tests" / "data" / "stored_v11"
@@ -181,19 +179,11 @@ def copy_store(case: str, tmp_path: Path) -> Path:
     return store
 
 
-def lander(*args: str) -> None:
-    """``lander ARGS`` in a process of its own (with its own local Ray), as a user runs it."""
-    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
-    done = subprocess.run(
-        [sys.executable, "-m", "cli.main", *args],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert done.returncode == 0, (
-        f"lander {' '.join(args)}: exit {done.returncode}\n" + (done.stdout + done.stderr)[-4000:]
+def lander(capsys: pytest.CaptureFixture[str], *args: str) -> None:
+    """``lander ARGS`` as a user runs it, in this process, on the module's local Ray."""
+    outcome = run_main(list(args), capsys)
+    assert outcome.code == 0, (
+        f"lander {' '.join(args)}: exit {outcome.code}\n" + (outcome.out + outcome.err)[-4000:]
     )
 
 
@@ -218,14 +208,15 @@ def finals(case: str) -> dict[str, Any]:
 # --------------------------------------------------------------------------- tests
 
 
-def test_a_stored_tpe_study_resumes_to_the_old_versions_numbers(tmp_path, expected):
+@pytest.mark.usefixtures("local_ray")
+def test_a_stored_tpe_study_resumes_to_the_old_versions_numbers(tmp_path, expected, capsys):
     want = expected["tpe"]
     store = copy_store("tpe", tmp_path)
     # Today's Optuna and MLflow read the fixture as it was recorded (README.md: trial 0
     # complete, trial 1 left RUNNING by the killed driver).
     assert read_study(store, want["name"]) == want["partial"]
 
-    lander("sweep", str(FIXTURE / "tpe.toml"), "--root", str(store))
+    lander(capsys, "sweep", str(FIXTURE / "tpe.toml"), "--root", str(store))
 
     got = read_study(store, want["name"])
     # A resume may record fingerprint keys it added since; the old ones stay as stored.
@@ -242,13 +233,14 @@ def test_a_stored_tpe_study_resumes_to_the_old_versions_numbers(tmp_path, expect
     assert_still_scheme_1(store, want["name"])
 
 
-def test_a_stored_eqlm_grid_resumes_to_the_old_versions_numbers(tmp_path, expected):
+@pytest.mark.usefixtures("local_ray")
+def test_a_stored_eqlm_grid_resumes_to_the_old_versions_numbers(tmp_path, expected, capsys):
     want = expected["grid"]
     store = copy_store("grid", tmp_path)
     # As recorded: both pretraining runs and their inits, 2 of the 8 cells finished.
     assert read_grid(store, want["name"]) == want["partial"]
 
-    lander("sweep", str(FIXTURE / "grid.toml"), "--root", str(store))
+    lander(capsys, "sweep", str(FIXTURE / "grid.toml"), "--root", str(store))
 
     got = read_grid(store, want["name"])
     assert [name for name, final in finals("grid").items() if got == final], got
