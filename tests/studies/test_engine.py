@@ -465,7 +465,7 @@ def test_a_one_trial_sb3_dqn_grid(tmp_path):
     assert len(seeds) == 2 and all("test_mean_fuel_kg" in r.data.metrics for r in seeds)
 
 
-@pytest.mark.slow  # served in the default run twice: the README's `lander dashboard`, test_report_cmd
+@pytest.mark.slow  # the default run serves it twice: README's `lander dashboard`, test_report_cmd
 def test_lander_dashboard_serves_the_study_on_loopback(tmp_path):
     import socket
     import urllib.request
