@@ -34,8 +34,8 @@ RULES: dict[str, Rule] = {
         Rule("area", "the seed with the lowest area loss of its learning curve (Eq. 4.19)", "area"),
         Rule(
             "reward",
-            "the seed with the lowest final-reward loss, minus its mean return over the last "
-            "500 training episodes (Eq. 4.20)",
+            "the seed with the highest mean return over its last 500 training episodes (the "
+            "lowest final-reward loss of Eq. 4.20, which is that mean negated)",
             "reward",
         ),
         Rule(
