@@ -44,7 +44,7 @@ from agents.registry import (
 from cli import options
 from cli.args import existing_file, nonnegative_int, output_dir, positive_int
 from lander.config import SCENARIOS, EnvConfig, make_config
-from lander.demo_file import load_for
+from lander.demo_file import DemoFileError, load_for
 from lander.stats import terminal_table_markdown
 from lander.vocabulary import CHECKPOINT_FILE, CURVE_FILE, PREVIOUS_CHECKPOINT_FILE, TEST_FILE
 
@@ -208,7 +208,10 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.device != "cpu" and kind.checkpoints is None:
         raise ValueError(f"--device {args.device}: the {kind.name} agent trains on cpu only")
-    demos = load_for(args.demos, env_config) if args.demos is not None else None
+    try:
+        demos = load_for(args.demos, env_config) if args.demos is not None else None
+    except DemoFileError as exc:
+        raise ValueError(f"--demos: {exc}") from None
     out: Path = args.out
     _check_out(args, kind, out)  # before anything is created
     out.mkdir(parents=True, exist_ok=True)

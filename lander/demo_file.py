@@ -8,6 +8,7 @@ and action table, so that a consumer can refuse a file made for another environm
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,11 @@ class Demonstrations:
             )
         table = np.asarray(self.metadata.get("action_thrust_n", []), dtype=np.float64)
         ours = ActionSet.from_config(config).thrust_n
+        if len(self) and (self.action.min() < 0 or self.action.max() >= ours.shape[0]):
+            raise DemoFileError(
+                f"{source}: its actions run from {self.action.min()} to {self.action.max()}; "
+                f"allowed: 0 to {ours.shape[0] - 1}, the environment's {ours.shape[0]} actions"
+            )
         if table.shape != ours.shape or not np.allclose(table, ours, rtol=1e-9, atol=1e-6):
             made = self.metadata.get("env_config", {})
             theirs = ", ".join(
@@ -103,6 +109,9 @@ def load_demonstrations(path: str | Path) -> Demonstrations:
         raise DemoFileError(
             f"demonstration file {str(path)!r} does not exist (make one with `lander demos`)"
         )
+    if not zipfile.is_zipfile(path):
+        why = "empty" if path.stat().st_size == 0 else "not an .npz archive"
+        raise DemoFileError(f"{path}: not a demonstration file ({why}; `lander demos` writes one)")
     try:
         with np.load(path, allow_pickle=False) as data:
             missing = [name for name in (*FIELDS, "metadata") if name not in data.files]
@@ -125,6 +134,9 @@ def load_demonstrations(path: str | Path) -> Demonstrations:
     n = arrays["obs"].shape[0]
     if n == 0 or any(a.shape[0] != n for a in arrays.values()):
         raise DemoFileError(f"{path}: arrays are empty or of different lengths")
+    for name in ("obs", "reward", "next_obs"):
+        if not np.isfinite(arrays[name]).all():
+            raise DemoFileError(f"{path}: its {name} array holds NaN or infinite values")
     metadata["source"] = str(path)
     return Demonstrations(
         obs=arrays["obs"].astype(np.float32),

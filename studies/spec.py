@@ -470,8 +470,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         raise SpecError(f"{source}: overrides: {exc}") from None
     if spec.demos is not None and not kind.accepts_demos:
         raise SpecError(
-            f"{source}: demos: the {kind.name} agent does not use demonstrations; allowed: "
-            "no demos"
+            f"{source}: demos: the {kind.name} agent does not use demonstrations; allowed: no demos"
         )
     drawing: list[int] = []  # the k_demo > 0 that trials can get
 
@@ -498,13 +497,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         raise SpecError(f"{source}: {where}: {exc}") from None
     # Every value a trial can be given, not only the first: a bad end of a range must be
     # refused here, before a study is created, not in the trial that draws it.
-    points: Iterator[tuple[str, Any, dict[str, Any]]]
-    if spec.kind == "grid":
-        first = {k: v[0] for k, v in spec.grid.items()}
-        points = ((k, x, {**first, k: x}) for k, values in spec.grid.items() for x in values)
-    else:
-        points = extreme_points(spec.search_space_in_effect())
-    for name, value, params in points:
+    for name, value, params in boundary_points(spec):
         if name == PRESET_PARAM and value not in kind.presets:
             raise SpecError(
                 f"{source}: {where}.{name}: the value {value!r} is not a {kind.name} preset "
@@ -523,6 +516,17 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
             "drawn; allowed: k_demo > 0 in agent.overrides, grid or search_space, or no demos"
         )
     return spec
+
+
+def boundary_points(spec: StudySpec) -> Iterator[tuple[str, Any, dict[str, Any]]]:
+    """(name, value, params) for every value a trial's parameter can be given, the others at
+    a fixed point: each grid value with the rest at their first, or each end and choice of
+    the search space (:func:`extreme_points`). A check that holds at all of them holds for
+    every trial a per-parameter check can refuse."""
+    if spec.kind == "grid":
+        first = {k: v[0] for k, v in spec.grid.items()}
+        return ((k, x, {**first, k: x}) for k, values in spec.grid.items() for x in values)
+    return extreme_points(spec.search_space_in_effect())
 
 
 def _check_pruner(spec: StudySpec, kind: AgentKind, source: str) -> None:

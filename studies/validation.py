@@ -201,8 +201,12 @@ def _check_spec(spec: StudySpec, name: str, fingerprint: dict[str, Any], source:
         raise ValueError(
             f"--spec {source}: study {name!r} was run with other settings ({', '.join(diff)})"
         )
-    if spec.demos is not None and not Path(spec.demos).is_file():
-        raise StudyError(f"--spec {source}: demos = {spec.demos!r} does not exist")
+    from studies.kinds.optuna_study import check_demonstrations
+
+    try:
+        check_demonstrations(spec)  # a file that does not fit would fail every validation
+    except StudyError as exc:
+        raise StudyError(f"--spec {source}: {exc}") from None
 
 
 def _check_logged(w: Winner, logged: dict[str, str], name: str) -> None:

@@ -18,7 +18,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from studies.driver_lease import check_free
 from studies.errors import StudyError
-from studies.spec import StudySpec
+from studies.spec import StudySpec, boundary_points
 from studies.stores import mask_url
 
 #: How often a trial is asked again when the sampler proposes a finished configuration.
@@ -34,7 +34,13 @@ def check_demonstrations(spec: StudySpec) -> None:
     from lander.demo_file import DemoFileError, load_for
 
     try:
-        load_for(spec.demos, spec.configs({})[1])
+        demos = load_for(spec.demos, spec.configs({})[1])
+        for name, value, params in boundary_points(spec):
+            try:
+                demos.check_compatible(spec.configs(params)[1])
+            except DemoFileError as exc:
+                where = "grid" if spec.kind == "grid" else "search_space"
+                raise DemoFileError(f"{where}.{name} = {value!r}: {exc}") from None
     except DemoFileError as exc:
         raise StudyError(f"spec {spec.name!r}: demos = {spec.demos!r}: {exc}") from None
 

@@ -57,3 +57,21 @@ def write_pickled_demos(path: Path) -> None:
     z = np.zeros(1)
     obs = np.array([{"a": 1}], dtype=object)
     np.savez(path, obs=obs, action=z, reward=z, next_obs=z, terminated=z, metadata=np.array("{}"))
+
+
+SHAPED_DEMOS = Path(__file__).parents[1] / "data" / "dqn_regression_v1" / "demos.npz"
+"""A demonstration file of the shaped state (5 components), 27 actions at tmax_xy_n = 5 kN."""
+
+
+def write_altered_demos(path: Path, obs: float | None = None, action: int | None = None) -> None:
+    """:data:`SHAPED_DEMOS` with its first observation set to ``obs``, or ``action`` added to
+    every action."""
+    import numpy as np
+
+    with np.load(SHAPED_DEMOS) as data:
+        arrays = {name: data[name].copy() for name in data.files}
+    if obs is not None:
+        arrays["obs"][0, 0] = obs
+    if action is not None:
+        arrays["action"] = arrays["action"] + action
+    np.savez(path, **arrays)

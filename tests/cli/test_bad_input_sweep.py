@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.cli.helpers import run_main, tree_state, write_pickled_demos
+from tests.cli.helpers import SHAPED_DEMOS, run_main, tree_state, write_pickled_demos
 
 # A refusal is immediate; a command that instead waits on an unreachable store (MLflow
 # retries for minutes) is stopped here and fails, rather than passing late.
@@ -166,10 +166,6 @@ def test_a_bad_ray_address_from_the_environment_is_named_as_such(
     assert "--ray-address" not in line
 
 
-SHAPED_DEMOS = Path(__file__).parents[1] / "data" / "dqn_regression_v1" / "demos.npz"
-"""A demonstration file of the shaped state (5 components), chapter 4's action table."""
-
-
 @pytest.mark.parametrize(
     ("spec_body", "fragment"),
     [
@@ -181,6 +177,10 @@ SHAPED_DEMOS = Path(__file__).parents[1] / "data" / "dqn_regression_v1" / "demos
             'kind = "grid"\n[env]\nscenario = "demonstrations"\n',
             "its action table (27 actions",
         ),
+        (  # the file fits the first grid point, not the second thrust
+            'kind = "grid"\n[env]\noverrides = { tmax_xy_n = 5000.0 }\n',
+            "grid.env.tmax_xy_n = 11000.0: ",
+        ),
         (
             'kind = "pbt"\n[env]\noverrides = { observation = "raw" }\n'
             "[pbt]\npopulation = 2\ninterval_episodes = 1\n"
@@ -188,7 +188,7 @@ SHAPED_DEMOS = Path(__file__).parents[1] / "data" / "dqn_regression_v1" / "demos
             "observations are 'shaped' with 5 components",
         ),
     ],
-    ids=["observation", "action-table", "pbt"],
+    ids=["observation", "action-table", "grid-thrust", "pbt"],
 )
 def test_a_demonstration_file_that_does_not_fit_is_refused_before_work(
     spec_body: str,
@@ -202,6 +202,8 @@ def test_a_demonstration_file_that_does_not_fit_is_refused_before_work(
     head = f'name = "misfit"\nseeds = 1\nepisodes = 2\ndemos = "{SHAPED_DEMOS}"\n'
     agent = '[agent]\npreset = "reward-optimised"\n'
     grid = "[grid]\nk_demo = [0, 26]\nbatch_size = [78]\n" if '"grid"' in spec_body else ""
+    if "tmax_xy_n" in spec_body:
+        grid += '"env.tmax_xy_n" = [5000.0, 11000.0]\n'
     if not grid:  # the population draws 26 demonstrations per minibatch
         agent += "overrides = { k_demo = 26, batch_size = 78 }\n"
     (tmp_path / "misfit.toml").write_text(head + spec_body.replace("[env]", agent + "[env]") + grid)

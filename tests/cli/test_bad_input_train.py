@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.cli.helpers import run_main, tree_state, write_pickled_demos
+from tests.cli.helpers import run_main, tree_state, write_altered_demos, write_pickled_demos
 
 TINY = ["--episodes", "1", "--seeds", "0", "--test-episodes", "0"]
 TRAIN = ["train", "--out", "run", *TINY]
@@ -30,6 +30,12 @@ CASES = [
     ([*TRAIN, *DEMO_AGENT, "--demos", "empty.npz"], "empty.npz: not a demonstration file (empty"),
     ([*TRAIN, *DEMO_AGENT, "--demos", "afolder"], "--demos: afolder is a folder; allowed: a file"),
     ([*TRAIN, *DEMO_AGENT, "--demos", "pickled.npz"], "(it holds pickled objects"),
+    ([*TRAIN, *DEMO_AGENT, "--demos", "demos.npz"], "--demos: demos.npz: not a demonstration "),
+    ([*TRAIN, *DEMO_AGENT, "--demos", "nan.npz"], "nan.npz: its obs array holds NaN or infinite"),
+    (
+        [*TRAIN, *DEMO_AGENT, "--demos", "far.npz"],
+        "its actions run from 100 to 126; allowed: 0 to 26, the environment's 27 actions",
+    ),
     ([*TRAIN, "--demos", "demos.npz"], "k_demo = 0, so no demonstration would be drawn"),
     (
         [*TRAIN, *DEMO_AGENT],
@@ -67,6 +73,8 @@ def test_bad_input_is_one_line_and_changes_nothing(argv, fragment, tmp_path, mon
     (tmp_path / "demos.npz").write_bytes(b"not checked before the agent")
     (tmp_path / "empty.npz").write_bytes(b"")
     write_pickled_demos(tmp_path / "pickled.npz")
+    write_altered_demos(tmp_path / "nan.npz", obs=float("nan"))  # shaped, 27 actions
+    write_altered_demos(tmp_path / "far.npz", action=100)
     before = tree_state(tmp_path)
     outcome = run_main(argv, capsys)
     assert outcome.code == 2, outcome.err

@@ -291,3 +291,31 @@ def test_validate_records_scores_resumes_and_reruns(
     for trial in best:
         run_id = trial.user_attrs["mlflow_run_id"]
         assert f'/runs/{run_id}?workflowType=machine_learning">{trial.number}</a>' in section
+
+
+def test_a_given_spec_whose_demonstration_file_does_not_fit_is_refused_before_work(
+    tmp_path: Path,
+) -> None:
+    from studies.errors import StudyError
+    from studies.spec import parse_spec
+    from studies.validation import _check_spec
+
+    (tmp_path / "demos.npz").write_bytes(b"the right name, not a demonstration file")
+    spec = parse_spec(
+        {
+            "name": "v-demos",
+            "kind": "tpe",
+            "episodes": 3,
+            "n_trials": 1,
+            "demos": str(tmp_path / "demos.npz"),
+            "agent": {"preset": "reward-optimised", "overrides": {"k_demo": 8}},
+            "search_space": {"lr": {"type": "float", "low": 1e-4, "high": 3e-3, "log": True}},
+        }
+    )
+    # the study's record names the same file (its name), so only the content can refuse it
+    with pytest.raises(
+        StudyError,
+        match=r"^--spec s\.toml: spec 'v-demos': demos = .*"
+        r"not a demonstration file \(not an \.npz archive",
+    ):
+        _check_spec(spec, "v-demos", spec.fingerprint(), "s.toml")
