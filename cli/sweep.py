@@ -170,10 +170,12 @@ def run(args: argparse.Namespace) -> int:
             if spec.kind == "grid"
             else "raise --n-trials to run more"
         )
-        print(
-            f"study {spec.name!r} already has {trials.counted()} of {trials.n_trials} "
-            f"trials{failed}; nothing to run ({more})"
+        has = (
+            trials.stopped  # a grid: "all N points of the grid have been run"
+            if spec.kind == "grid" and trials.stopped
+            else f"already has {trials.counted()} of {trials.n_trials} trials"
         )
+        print(f"study {spec.name!r}: {has}{failed}; nothing to run ({more})")
         return 0
     assert trials.study is not None
     if trials.study.get_trials(deepcopy=False):

@@ -468,6 +468,8 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         env.replace(**spec.test_env)
     except (ConfigError, ValueError) as exc:
         raise SpecError(f"{source}: overrides: {exc}") from None
+    if spec.demos is not None and not spec.demos.strip():
+        raise SpecError(f"{source}: demos: {spec.demos!r} is empty; allowed: a `lander demos` file")
     if spec.demos is not None and not kind.accepts_demos:
         raise SpecError(
             f"{source}: demos: the {kind.name} agent does not use demonstrations; allowed: no demos"

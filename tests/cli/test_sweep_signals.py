@@ -99,7 +99,7 @@ def test_a_finished_study_says_nothing_to_run_without_ray(tmp_path, capsys):
     outcome = run_main(["sweep", str(TPE), "--root", str(tmp_path)], capsys)
     assert outcome.code == 0, outcome.err
     assert outcome.out.strip().splitlines() == [
-        "study 'b-tpe-tiny' already has 2 of 2 trials; nothing to run "
+        "study 'b-tpe-tiny': already has 2 of 2 trials; nothing to run "
         "(raise --n-trials to run more)"
     ]
     assert _stderr_lines(outcome.err) == []  # no progress bar
@@ -123,11 +123,12 @@ def test_a_grid_whose_points_all_ran_says_so_and_how_many_failed(tmp_path, capsy
                 value=None if state == TrialState.FAIL else 1.0,
             )
         )
-    outcome = run_main(["sweep", str(spec), "--root", str(tmp_path)], capsys)
+    # --n-trials cannot add points to a grid
+    outcome = run_main(["sweep", str(spec), "--root", str(tmp_path), "--n-trials", "5"], capsys)
     assert outcome.code == 0, outcome.err
     assert outcome.out.strip().splitlines() == [
-        "study 'g' already has 2 of 2 trials, 1 of them failed (see `lander ui`); nothing to "
-        "run (a grid runs each point once: name the spec anew to run it again)"
+        "study 'g': all 2 points of the grid have been run, 1 of them failed (see `lander ui`); "
+        "nothing to run (a grid runs each point once: name the spec anew to run it again)"
     ]
     assert not ray.is_initialized()
 

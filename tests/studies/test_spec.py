@@ -122,6 +122,7 @@ def test_a_grid_preset_of_another_agent_kind_is_refused():
             {"agent": {"preset": "pretraining"}},
             r"agent: preset 'pretraining' gives k_demo = 26, which draws from a demonstration",
         ),
+        ({"demos": " ", "agent": {"preset": "pretraining"}}, r"demos: ' ' is empty; allowed"),
         (  # a file no trial draws from
             {"demos": "d.npz", "search_space": {"k_demo": {"type": "int", "low": 0, "high": 0}}},
             r"demos: every trial has k_demo = 0, so no demonstration would be drawn; allowed",
