@@ -240,7 +240,7 @@ class StudySpec(_Model):
     demos: str | None = None
     """Demonstration file for presets with k_demo > 0: needed when a trial can get k_demo > 0,
     refused when none can (it would never be drawn from), checked against the environment
-    before any work."""
+    before any work. A relative path is from the folder the command runs in."""
     batch_total: int | None = Field(None, ge=1)
     """If set, batch_size = batch_total - k_demo (the k + k_demo = 104 of §5.4.3)."""
     sampler: SamplerSpec = SamplerSpec()
