@@ -129,8 +129,8 @@ def listing() -> str:
         "these beside the thesis's numbers. Scales: full = the thesis's budget; reduced = "
         "the most that fits in about 2 hours on 2 cores (the default; more seeds than full "
         "where full is short); smoke = under a minute. Times are estimates for a 2-core "
-        "Intel Xeon. On an AMD EPYC, batching seeds gains less (BENCHMARKS.md): Table 5.4, "
-        "8 seeds per process like 4.4 and A.3, took 2.3 times its estimate there, partly "
+        "Intel Xeon. On an AMD EPYC, batching seeds gains less (BENCHMARKS.md): Tables 5.4 "
+        "and A.3, 8 seeds per process, took 2.3 and 2 times their estimates there, partly "
         "beside other work.",
         WIDTH,
     )
