@@ -476,16 +476,17 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
         )
     drawing: list[int] = []  # the k_demo > 0 that trials can get
 
-    def refuse_k_demo_without_demos(agent: Any, what: str) -> None:
-        if getattr(agent, "k_demo", 0) > 0:
-            drawing.append(agent.k_demo)
-        if spec.demos is None and getattr(agent, "k_demo", 0) > 0:
+    def check_k_demo(agent: Any, what: str) -> None:
+        k_demo = getattr(agent, "k_demo", 0)
+        if k_demo > 0 and spec.demos is None:
             raise SpecError(
-                f"{source}: {what} gives k_demo = {agent.k_demo}, which draws from a "
+                f"{source}: {what} gives k_demo = {k_demo}, which draws from a "
                 "demonstration file; allowed: set demos = FILE, or k_demo = 0"
             )
+        if k_demo > 0:
+            drawing.append(k_demo)
 
-    refuse_k_demo_without_demos(agent, f"agent: preset {spec.agent.preset!r}")
+    check_k_demo(agent, f"agent: preset {spec.agent.preset!r}")
     where = "grid" if spec.kind == "grid" else "search_space"
     try:
         names = (
@@ -511,7 +512,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> StudySpec:
             if str(exc).startswith(f"{name} = "):  # the field itself refused the value
                 raise SpecError(f"{source}: {where}.{exc}") from None
             raise SpecError(f"{source}: {where}.{name}: the value {value!r}: {exc}") from None
-        refuse_k_demo_without_demos(agent, f"{where}.{name}: the value {value!r}")
+        check_k_demo(agent, f"{where}.{name}: the value {value!r}")
     if spec.demos is not None and not drawing:
         raise SpecError(
             f"{source}: demos: every trial has k_demo = 0, so no demonstration would be "
