@@ -223,6 +223,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"Optuna dashboard: lander dashboard {name}{at_storage}")
     if "***" in at_storage + at_tracking:
         print("(*** stands for your password: type the full URL)")
+    if summary.finished and summary.failed == summary.finished:
+        print(f"lander sweep: every trial of study {name!r} failed", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -346,6 +346,24 @@ def test_a_diverged_seed_fails_its_trial_with_the_reason(tmp_path):
     assert summary.best_params == {"lr": 1e-3}
 
 
+def test_a_sweep_whose_every_trial_failed_exits_1(tmp_path, capsys):
+    from tests.cli.helpers import run_main
+
+    spec = tmp_path / "fails.toml"
+    spec.write_text(
+        'name = "all-diverge"\nkind = "grid"\nseeds = 1\nepisodes = 2\ntest_episodes = 0\n'
+        '[agent]\npreset = "untuned"\n'
+        "overrides = { hidden = [8, 8], batch_size = 8, replay_capacity = 500 }\n"
+        "[grid]\nlr = [1e30, 1e31]\n"
+    )
+    outcome = run_main(["sweep", str(spec), "--root", str(tmp_path)], capsys)
+    assert outcome.code == 1, outcome.err
+    assert "2 trials finished (2 of them failed)" in outcome.out
+    assert outcome.err.strip().splitlines()[-1] == (
+        "lander sweep: every trial of study 'all-diverge' failed"
+    )
+
+
 def test_missing_demonstration_file_is_reported_before_work(tmp_path):
     agent = {"preset": "untuned", "overrides": {**TINY["agent"]["overrides"], "k_demo": 2}}
     spec = parse_spec(
