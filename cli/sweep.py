@@ -164,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
     driver = StudyDriver(spec, sweep_options)
     trials = driver.trials
     if trials.nothing_to_run():
-        failed = f", {trials.failed()} of them failed (see `lander ui`)" if trials.failed() else ""
+        n_failed = trials.failed()
+        failed = f", {n_failed} of them failed (see `lander ui`)" if n_failed else ""
         more = (
             "a grid runs each point once: name the spec anew to run it again"
             if spec.kind == "grid"

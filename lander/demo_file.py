@@ -124,10 +124,12 @@ def load_demonstrations(path: str | Path) -> Demonstrations:
             metadata = json.loads(str(data["metadata"]))
     except DemoFileError:
         raise
-    except (ValueError, OSError, EOFError) as exc:  # EOFError: an empty file
-        why = "empty" if isinstance(exc, EOFError) or path.stat().st_size == 0 else "unreadable"
-        if "pickle" in str(exc):
-            why = "it holds pickled objects, which are never loaded"
+    except (ValueError, OSError, EOFError) as exc:  # an archive with unreadable contents
+        why = (
+            "it holds pickled objects, which are never loaded"
+            if "pickle" in str(exc)
+            else "unreadable"
+        )
         raise DemoFileError(
             f"{path}: not a demonstration file ({why}; `lander demos` writes one)"
         ) from exc

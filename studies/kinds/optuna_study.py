@@ -33,16 +33,17 @@ def check_demonstrations(spec: StudySpec) -> None:
         return
     from lander.demo_file import DemoFileError, load_for
 
+    field = f"spec {spec.name!r}: demos = {spec.demos!r}"
     try:
         demos = load_for(spec.demos, spec.configs({})[1])
-        for name, value, params in boundary_points(spec):
-            try:
-                demos.check_compatible(spec.configs(params)[1])
-            except DemoFileError as exc:
-                where = "grid" if spec.kind == "grid" else "search_space"
-                raise DemoFileError(f"{where}.{name} = {value!r}: {exc}") from None
     except DemoFileError as exc:
-        raise StudyError(f"spec {spec.name!r}: demos = {spec.demos!r}: {exc}") from None
+        raise StudyError(f"{field}: {exc}") from None
+    where = "grid" if spec.kind == "grid" else "search_space"
+    for name, value, params in boundary_points(spec):
+        try:
+            demos.check_compatible(spec.configs(params)[1])
+        except DemoFileError as exc:
+            raise StudyError(f"{field}: {where}.{name} = {value!r}: {exc}") from None
 
 
 def sampler_seed(spec_seed: int, n_trials_stored: int) -> int:

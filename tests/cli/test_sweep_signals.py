@@ -174,10 +174,12 @@ def test_sigterm_marks_the_running_trial_interrupted_and_a_rerun_resumes(
 
     def terminate_once_training() -> None:
         deadline = time.time() + 300
+        watcher = None  # one storage object, polled gently, so the driver is never starved
         while time.time() < deadline and not running:
             time.sleep(0.5)
             try:
-                trials = _study(tmp_path, "sigterm").trials
+                watcher = watcher or open_storage(f"sqlite:///{tmp_path}/optuna.db")
+                trials = optuna.load_study(study_name="sigterm", storage=watcher).trials
             except Exception:
                 continue
             running.extend(t.number for t in trials if t.state == TrialState.RUNNING)
