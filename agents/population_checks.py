@@ -5,14 +5,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-import torch
-
 from agents.config import AgentConfigError
-from agents.replay import DemoMemory
 from lander.demo_file import Demonstrations
 
 if TYPE_CHECKING:
+    import torch
+
     from agents.population_types import Member, PopulationBounds
+    from agents.replay import DemoMemory
 
 DEVICES = ("cpu", "cuda", "mps")
 
@@ -63,6 +63,8 @@ def check_within(members: Sequence[Member], bounds: PopulationBounds, layout: st
 
 def resolve_device(name: str) -> torch.device:
     """``name`` as a torch device, or one line saying which devices this machine has."""
+    import torch
+
     available = ["cpu"]
     if torch.cuda.is_available():
         available.append("cuda")
@@ -79,6 +81,8 @@ def resolve_device(name: str) -> torch.device:
 
 
 def demo_memory(demos: Demonstrations, device: torch.device) -> DemoMemory:
+    from agents.replay import DemoMemory
+
     memory = DemoMemory(demos.obs, demos.action, demos.reward, demos.next_obs, demos.terminated)
     for name in ("obs", "action", "reward", "next_obs", "done"):
         setattr(memory, name, getattr(memory, name).to(device))

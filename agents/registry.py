@@ -13,16 +13,12 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import pandas as pd
-import torch
 
 from agents.config import DQN_SEARCH_SPACE, PRESETS, AgentConfig, AgentConfigError, DQNConfig
-from agents.dqn import DQNTrainer
-from agents.evaluate import evaluate, greedy_policy
-from agents.qnet import select
 from agents.sb3_agents import (
     PPO_PRESETS,
     PPO_SEARCH_SPACE,
@@ -40,6 +36,9 @@ from lander.vocabulary import (
     PREVIOUS_CHECKPOINT_FILE,
     network_file,
 )
+
+if TYPE_CHECKING:
+    from agents.dqn import DQNTrainer
 
 DISCRETE_ID = "lander/PoweredDescent-v0"
 CONTINUOUS_ID = "lander/PoweredDescentContinuous-v0"
@@ -150,16 +149,22 @@ class AgentKind:
         self, policy: Policy, n_episodes: int, env: EnvConfig, seed: int
     ) -> tuple[pd.DataFrame, pd.DataFrame]:
         """Greedy test episodes of ``policy`` in this kind's action space (table, frame)."""
+        from agents.evaluate import evaluate
+
         return evaluate(policy, n_episodes, config=env, seed=seed, continuous=self.continuous)
 
     def save_weights(self, output: TrainOutput, out: Path) -> None:
         """Every seed's network as ``out/network_seed<k>.pt``."""
+        import torch
+
         out.mkdir(parents=True, exist_ok=True)
         for seed, weights in zip(output.seeds, output.weights, strict=True):
             torch.save(weights, out / network_file(seed))
 
     def load_weights(self, folder: Path, seed: int) -> dict[str, Any]:
         """A seed's saved network from ``folder``, under its current or an older name."""
+        import torch
+
         names = [network_file(seed), *(n.format(seed=seed) for n in LEGACY_NETWORK_FILES)]
         for name in names:
             if (folder / name).is_file():
@@ -168,6 +173,9 @@ class AgentKind:
 
 
 def _dqn_output(trainer: DQNTrainer) -> TrainOutput:
+    from agents.evaluate import greedy_policy
+    from agents.qnet import select
+
     result = trainer.result()
     seeds = result.seeds
     return TrainOutput(
@@ -189,9 +197,23 @@ def _train_dqn(
     episodes: int,
     demos: Demonstrations | None = None,
 ) -> TrainOutput:
+    from agents.dqn import DQNTrainer
+
     trainer = DQNTrainer(config, env, seeds, episodes, demos)
     trainer.run()
     return _dqn_output(trainer)
+
+
+def _start_dqn(*args: Any, **kwargs: Any) -> ResumableTrainer:
+    from agents.dqn import DQNTrainer
+
+    return DQNTrainer(*args, **kwargs)
+
+
+def _resume_dqn(*args: Any, **kwargs: Any) -> ResumableTrainer:
+    from agents.dqn import DQNTrainer
+
+    return DQNTrainer.load_checkpoint(*args, **kwargs)
 
 
 def _sb3_trainer(algorithm: str, kind: str) -> Callable[..., TrainOutput]:
@@ -229,7 +251,7 @@ AGENTS: dict[str, AgentKind] = {
         search_space_name="sample_dqn_params",
         accepts_demos=True,
         layers="hidden",
-        checkpoints=Checkpoints(DQNTrainer, DQNTrainer.load_checkpoint, _dqn_output),
+        checkpoints=Checkpoints(_start_dqn, _resume_dqn, _dqn_output),
     ),
     "ppo": AgentKind(
         "ppo",

@@ -15,7 +15,6 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import pandas as pd
-import torch
 from pydantic import Field, model_validator
 
 from agents.config import AgentConfig, AgentConfigError
@@ -165,6 +164,7 @@ def ppo_model(config: PPOConfig, env_config: EnvConfig, seed: int) -> Any:
     """A seeded SB3 PPO on ``config.n_envs`` continuous environments: our numpy vector env
     behind SB3's VecEnv (:class:`agents.sb3_vec.LanderVecEnv`) by default, SB3's
     DummyVecEnv with ``vec_env = "sb3"``."""
+    import torch
     from stable_baselines3 import PPO
 
     c = config
@@ -195,6 +195,7 @@ def ppo_model(config: PPOConfig, env_config: EnvConfig, seed: int) -> Any:
 
 def dqn_model(config: SB3DQNConfig, env_config: EnvConfig, seed: int) -> Any:
     """A seeded SB3 DQN on one discrete env."""
+    import torch
     from stable_baselines3 import DQN
 
     c = config
@@ -290,6 +291,8 @@ def train_sb3(
     n_episodes: int,
 ) -> SB3Result:
     """Train one SB3 model of ``algorithm`` per seed for ``n_episodes`` episodes each."""
+    import torch
+
     rows: list[dict[str, Any]] = []
     models = []
     for seed in seeds:

@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-import torch
 from tqdm import tqdm
 
 from agents.config import PRESET_ENVIRONMENTS, AgentConfigError
@@ -217,6 +216,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     with lock_folder(out):
         _check_out(args, kind, out)  # again, now that no other run can write here
+        import torch
+
         torch.set_num_threads(args.threads)
         if kind.checkpoints is not None:
             output = _train_resumable(args, kind.checkpoints, agent, env_config, seeds, demos)

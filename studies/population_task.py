@@ -26,10 +26,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import torch
-
-from agents.dqn import TrainResult
-from agents.population import Layout, Member, PopulationBounds, PopulationTrainer
+from agents.population_types import Layout, Member, PopulationBounds
 from agents.registry import TrainOutput, kind_of
 from agents.search_space import extreme_points
 from lander.config import EnvConfig
@@ -37,6 +34,7 @@ from lander.demo_file import load_demonstrations
 from studies.worker import SeedTask, SeedTaskResult, record_seeds
 
 if TYPE_CHECKING:
+    from agents.dqn import TrainResult
     from studies.spec import StudySpec
 
 
@@ -65,6 +63,10 @@ class _Trained:
 def train_population(task: PopulationTask) -> list[SeedTaskResult]:
     """Train the members as one program (one per environment), record each member's seeds
     as MLflow child runs of its trial, and return each member's seed losses, in order."""
+    import torch
+
+    from agents.population import PopulationTrainer
+
     t0 = time.perf_counter()
     first = task.members[0]
     torch.set_num_threads(first.threads)

@@ -17,7 +17,10 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import socket
+import sqlite3
+import tempfile
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit, urlunsplit
@@ -263,6 +266,8 @@ def open_tracking(uri: str, *, create: bool = True, make_parents: bool = False) 
         _probe_health(uri)
     if create and (sqlite is not None or scheme == "file"):
         _make_parent(uri, "tracking URI", make_parents)
+    if create and sqlite is not None:
+        seed_tracking_store(sqlite)
     from mlflow.tracking import MlflowClient
 
     try:
@@ -271,6 +276,60 @@ def open_tracking(uri: str, *, create: bool = True, make_parents: bool = False) 
     except Exception as exc:
         raise StudyError(f"tracking URI {shown} cannot be used: {_first_line(exc)}") from None
     return client
+
+
+def tracking_template() -> Path:
+    """The empty, migrated SQLite tracking store that new ones start from: one per MLflow
+    version, in the user's cache folder (``$XDG_CACHE_HOME``, else ``~/.cache``)."""
+    import mlflow
+
+    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(cache) / "lander" / f"mlflow-{mlflow.__version__}.db"
+
+
+def seed_tracking_store(path: Path) -> None:
+    """Start a new SQLite tracking store at ``path`` as a copy of :func:`tracking_template`.
+
+    MLflow builds a new SQLite store by running its whole chain of schema migrations, 2-5 s
+    each time. The template is the first store this MLflow version built here, less its
+    default experiment; a copy is MLflow's schema byte for byte, and MLflow opens it as any
+    store (its schema check, then its default experiment under the new store's artifact
+    root). An existing ``path`` is left alone; where the cache cannot be written, MLflow
+    builds the store itself.
+    """
+    if path.exists() or not path.parent.is_dir():
+        return
+    template = tracking_template()
+    try:
+        if not template.is_file():
+            _build_tracking_template(template)
+        part = path.with_name(f".{path.name}.{os.getpid()}.part")
+        try:
+            shutil.copyfile(template, part)
+            os.link(part, path)  # fails if another process made the store meanwhile
+        finally:
+            part.unlink()
+    except OSError:
+        return
+
+
+def _build_tracking_template(template: Path) -> None:
+    from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
+
+    template.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=template.parent) as work:
+        db = Path(work) / "mlflow.db"
+        uri = f"sqlite:///{db}"
+        SqlAlchemyStore(uri, (Path(work) / "artifacts").as_uri())
+        SqlAlchemyStore._engine_map.pop(uri).dispose()
+        connection = sqlite3.connect(db)
+        try:
+            with connection:  # MLflow makes it again in each new store, with that store's root
+                connection.execute("DELETE FROM experiment_tags WHERE experiment_id = 0")
+                connection.execute("DELETE FROM experiments WHERE experiment_id = 0")
+        finally:
+            connection.close()
+        os.replace(db, template)
 
 
 def experiment_id(client: Any, experiment: str, uri: str) -> str:

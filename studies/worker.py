@@ -21,11 +21,9 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-import torch
 from mlflow.entities import Metric, Param
 from mlflow.tracking import MlflowClient
 
-from agents.evaluate import evaluate
 from agents.registry import Checkpoints, TrainOutput, kind_of
 from lander.config import EnvConfig
 from lander.demo_file import load_demonstrations
@@ -187,6 +185,8 @@ def train_seed_batch_reporting(
 
 def setup_task(task: SeedTask) -> tuple[Any, Any, EnvConfig, Any]:
     """The task's agent kind, agent and environment configs and demonstrations."""
+    import torch
+
     torch.set_num_threads(task.threads)
     kind = kind_of(task.preset)
     agent = kind.config_from_dict(task.agent)
@@ -273,6 +273,8 @@ def record_seeds(
             out.seed_losses[seed] = loss
             metrics.append(Metric(LOSS, loss, _now(), 0))
             if task.test_episodes > 0:
+                from agents.evaluate import evaluate
+
                 test_env = env.replace(**task.test_env) if task.test_env else env
                 table, test_frame = evaluate(
                     result.policies[i],
@@ -494,6 +496,8 @@ def _log_artifacts(
         episodes = Path(tmp) / CURVE_FILE
         curve.to_parquet(episodes, index=False)
         client.log_artifact(run_id, str(episodes))
+        import torch
+
         for name, tensors in networks.items():
             torch.save(tensors, Path(tmp) / name)
             client.log_artifact(run_id, str(Path(tmp) / name))

@@ -1,5 +1,4 @@
-import shutil
-import sqlite3
+import os
 from pathlib import Path
 from typing import Any
 
@@ -32,31 +31,27 @@ def _sqlite_file(db_uri: str) -> Path | None:
 
 @pytest.fixture(scope="session", autouse=True)
 def _migrated_mlflow_stores(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    """A new SQLite MLflow store in this process starts as a copy of one store that MLflow
-    created and migrated at the start of the session, without its default experiment.
+    """New SQLite MLflow stores start from the product's template, kept for the session.
 
-    Creating a store runs MLflow's whole chain of schema migrations, 2-5 s each time here,
-    and the suite makes dozens. The copy is MLflow's own schema, byte for byte; MLflow then
-    opens it as it opens any store (its schema check, its default experiment under the
-    new store's artifact root). Only files that do not exist yet are seeded, so stored
-    fixtures, other databases and stores made by subprocesses (the README's commands, Ray
-    workers) are created exactly as a user's are.
+    ``studies.stores.open_tracking`` starts each new SQLite store as a copy of a migrated
+    empty one (:func:`studies.stores.tracking_template`), which it keeps in the user's
+    cache folder. The suite points that folder at a session folder, for itself and for the
+    processes it starts (the README's commands, Ray workers), and makes stores that a test
+    creates in this process directly with MLflow start from the same template: creating a
+    store otherwise runs MLflow's whole chain of schema migrations, 2-5 s each time here.
     """
     from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
 
-    folder = tmp_path_factory.mktemp("mlflow-template")
-    template = folder / "mlflow.db"
-    SqlAlchemyStore(f"sqlite:///{template}", (folder / "artifacts").as_uri())
-    with sqlite3.connect(template) as db:  # MLflow makes it again, with the new store's root
-        db.execute("DELETE FROM experiment_tags WHERE experiment_id = 0")
-        db.execute("DELETE FROM experiments WHERE experiment_id = 0")
-    SqlAlchemyStore._engine_map.pop(f"sqlite:///{template}", None)
+    from studies.stores import seed_tracking_store, tracking_template
+
+    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("cache"))
+    cache = tracking_template().parent
     original = SqlAlchemyStore.__init__
 
     def init(self: Any, db_uri: str, default_artifact_root: str, *args: Any, **kw: Any) -> None:
         path = _sqlite_file(db_uri)
-        if path is not None and not path.exists() and path.parent.is_dir():
-            shutil.copyfile(template, path)
+        if path is not None and cache not in path.parents:  # not the template being built
+            seed_tracking_store(path)
         original(self, db_uri, default_artifact_root, *args, **kw)
 
     SqlAlchemyStore.__init__ = init  # type: ignore[method-assign]

@@ -31,7 +31,7 @@ import optuna
 from optuna.exceptions import UpdateFinishedTrialError
 from optuna.trial import FrozenTrial, TrialState
 
-from agents.population import PopulationBounds
+from agents.population_types import PopulationBounds
 from lander.vocabulary import TAG_PARENT, TAG_PRUNED
 from studies.engine.ray_runtime import DeviceUnit, check_gpus
 from studies.kind import Outcome, Progress, Unit, UnitKind
