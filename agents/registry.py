@@ -132,6 +132,9 @@ class AgentKind:
     """The config field that ``hidden_<n>`` parameters address (None: no such parameters)."""
     checkpoints: Checkpoints | None = None
     """Resumable training (``lander train --resume``); None: a run is rerun instead."""
+    policy_of: Callable[[Mapping[str, Any]], Policy] | None = None
+    """The greedy policy of a saved network (a seed's tensors as :meth:`save_weights`
+    writes them); None: the kind does not rebuild policies from its weights."""
 
     @property
     def env_id(self) -> str:
@@ -188,6 +191,12 @@ def _dqn_output(trainer: DQNTrainer) -> TrainOutput:
             for i in range(len(seeds))
         ],
     )
+
+
+def _dqn_policy(weights: Mapping[str, Any]) -> Policy:
+    from agents.evaluate import greedy_policy
+
+    return greedy_policy([weights[f"p{j}"][None] for j in range(len(weights))])
 
 
 def _train_dqn(
@@ -252,6 +261,7 @@ AGENTS: dict[str, AgentKind] = {
         accepts_demos=True,
         layers="hidden",
         checkpoints=Checkpoints(_start_dqn, _resume_dqn, _dqn_output),
+        policy_of=_dqn_policy,
     ),
     "ppo": AgentKind(
         "ppo",

@@ -52,18 +52,25 @@ LOCK_NAME = ".lock"
 
 def parse_seeds(text: str) -> list[int]:
     """Seeds from ``"0-7"``, ``"1,4,9"`` or ``"0-3,10"`` (``"8"`` is seed 8, not a count)."""
-    seeds: list[int] = []
+    ranges: list[tuple[int, int]] = []
     try:
         for part in text.split(","):
             if "-" in part.strip()[1:]:
-                lo, hi = part.rsplit("-", 1)
-                seeds.extend(range(int(lo), int(hi) + 1))
+                start, end = part.rsplit("-", 1)
+                ranges.append((int(start), int(end)))
             else:
-                seeds.append(int(part))
+                ranges.append((int(part), int(part)))
     except ValueError:
         raise ValueError(
             f"--seeds {text!r}: expected a range like 0-7 or a list like 1,4,9"
         ) from None
+    for lo, hi in ranges:
+        if hi < lo:
+            raise ValueError(
+                f"--seeds {text!r}: the range {lo}-{hi} ends below its start; "
+                f"allowed: LOW-HIGH with LOW <= HIGH, e.g. {hi}-{lo}"
+            )
+    seeds = [seed for lo, hi in ranges for seed in range(lo, hi + 1)]
     if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
         raise ValueError(f"--seeds {text!r}: seeds must be distinct integers >= 0, at least one")
     return seeds

@@ -34,6 +34,7 @@ from lander.vocabulary import (
     TERMINAL_METRICS,
     XY_POSITION,
     XY_VELOCITY,
+    Z_POSITION,
     Z_VELOCITY,
 )
 
@@ -43,6 +44,7 @@ BoolArray = NDArray[np.bool_]
 #: Keys of the per-episode terminal statistics (docs/environment.md), in table order.
 TERMINAL_KEYS = (
     *TERMINAL_METRICS,
+    Z_POSITION,
     "landed",
     SUCCESS,
     "min_glideslope_deg",
@@ -186,6 +188,7 @@ class DescentBatch:
             XY_VELOCITY: norm_xy(self.velocity),
             Z_VELOCITY: np.abs(self.velocity[:, 2]),
             FUEL: self.mass0 - self.mass,
+            Z_POSITION: self.position[:, 2].copy(),
             "landed": landed,
             SUCCESS: out.success.copy(),
             "min_glideslope_deg": self.min_glideslope.copy(),

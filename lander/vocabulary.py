@@ -25,6 +25,9 @@ TERMINAL_METRICS: tuple[str, ...] = (
     "z_velocity_mps",
     "fuel_kg",
 )
+#: The altitude r_z at the end of an episode (signed: at or a little below 0 at touchdown).
+#: Recorded with every episode; a table that shows it names it (Table A.3).
+Z_POSITION = "z_position_m"
 #: Row label and unit of each terminal metric in a printed table.
 TERMINAL_LABELS: dict[str, tuple[str, str]] = {
     "xy_position_m": ("xy-position", "m"),

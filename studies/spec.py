@@ -619,6 +619,8 @@ def _check_name(name: str, kind: AgentKind) -> None:
 def read_toml(path: str | Path) -> dict[str, Any]:
     """The table of a spec file; a missing or unreadable file is one :class:`SpecError` line."""
     path = Path(path)
+    if path.is_dir():
+        raise SpecError(f"{path}: is a folder; allowed: a spec file (.toml)")
     if not path.is_file():
         raise SpecError(f"{path}: no such spec file")
     try:

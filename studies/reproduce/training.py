@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +22,7 @@ import pandas as pd
 
 from lander.vocabulary import (
     CURVE_FILE,
+    FUEL,
     PARAM_PREFIX,
     RUN_SEED,
     RUN_TRIAL,
@@ -32,9 +33,14 @@ from lander.vocabulary import (
     TAG_TRIAL,
     TERMINAL_METRICS,
     TEST_FILE,
+    XY_POSITION,
+    XY_VELOCITY,
+    Z_POSITION,
+    Z_VELOCITY,
 )
 from studies.reproduce.catalogue import CATALOGUE, study_name
 from studies.reproduce.result import Reproduction, RunContext, Runner
+from studies.reproduce.retest import retest
 from studies.reproduce.selection import Rule, best_seed
 from studies.reproduce.table import Measured
 from studies.stores import quiet_artifact_downloads
@@ -87,6 +93,10 @@ class Trained:
     tests: dict[int, pd.DataFrame]
     """Seed -> its test episodes' terminal states."""
     diverged: tuple[int, ...] = ()
+    runs: dict[int, str] = field(default_factory=dict)
+    """Seed -> its MLflow run (finished seeds)."""
+    retested: str | None = None
+    """How tests that lacked a metric were flown again (:mod:`studies.reproduce.retest`)."""
 
 
 def study_spec(setup: TableSetup, scale: str, demos: str | None) -> dict[str, Any]:
@@ -155,7 +165,23 @@ def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
         reasons = _fail_reasons(default_tracking_uri(root), spec.name)
         why = f": {reasons[0]}" if reasons else "; rerun the same command to resume"
         raise RuntimeError(f"study {spec.name!r}: no finished trial for {missing}{why}")
-    return {column: by_value[str(value)] for column, value in setup.columns.items()}
+    out = {}
+    for column, value in setup.columns.items():
+        phase = f"Table {setup.result_id}: tests flown again from stored networks"
+
+        def report(done: int, total: int, phase: str = phase) -> None:
+            context.report(phase, done, total, "seed")
+
+        trained, note = retest(
+            default_tracking_uri(root),
+            spec,
+            {setup.key: value},
+            by_value[str(value)],
+            setup.metrics,
+            report,
+        )
+        out[column] = replace(trained, retested=note)
+    return out
 
 
 def read_trials(tracking_uri: str, name: str, key: str | None = None) -> dict[str, Trained]:
@@ -202,6 +228,7 @@ def _seeds_of(client: Any, eid: str, parent: str, tmp: str) -> Trained:
     query = f"tags.`{TAG_PARENT}` = '{parent}' and tags.`{TAG_KIND}` = '{RUN_SEED}'"
     returns: dict[int, np.ndarray] = {}
     tests: dict[int, pd.DataFrame] = {}
+    runs: dict[int, str] = {}
     diverged: list[int] = []
     for run in client.search_runs([eid], query, max_results=10_000):
         seed = int(run.data.tags[TAG_SEED])
@@ -215,8 +242,12 @@ def _seeds_of(client: Any, eid: str, parent: str, tmp: str) -> Trained:
         tests[seed] = pd.read_parquet(
             client.download_artifacts(run.info.run_id, TEST_FILE, str(folder))
         )
+        runs[seed] = run.info.run_id
     return Trained(
-        dict(sorted(returns.items())), dict(sorted(tests.items())), tuple(sorted(diverged))
+        dict(sorted(returns.items())),
+        dict(sorted(tests.items())),
+        tuple(sorted(diverged)),
+        dict(sorted(runs.items())),
     )
 
 
@@ -296,6 +327,8 @@ def table_runner(setup: TableSetup) -> Runner:
             best, rows = column_rows(column, rule, result, setup.metrics)
             measured += rows + _landing_counts(entry.id, column, best, result)
             notes.append(f"{column or 'the agent'}: seed {best} is {rule.text}.")
+            if result.retested is not None:
+                notes.append(result.retested)
             if result.diverged:
                 notes.append(f"{column}: seeds {list(result.diverged)} diverged (not pooled).")
         work = entry.work[context.scale][0]  # type: ignore[index]
@@ -340,6 +373,7 @@ SETUPS: tuple[TableSetup, ...] = (
         {"": "polynomial"},
         {"scenario": "appendix-a"},
         {"test_env": APPENDIX_A_TEST_STATE},
+        metrics=(XY_POSITION, XY_VELOCITY, Z_POSITION, Z_VELOCITY, FUEL),
     ),
     TableSetup(
         "4.5",

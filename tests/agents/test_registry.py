@@ -1,8 +1,9 @@
 """The AgentKind contract's weights: saved under the new name, read back under the new
-and the names stored folders have."""
+and the names stored folders have, and flown again as the policy they were."""
 
 from __future__ import annotations
 
+import pandas as pd
 import pytest
 import torch
 
@@ -30,3 +31,23 @@ def test_the_new_name_wins_over_an_older_one(tmp_path):
     torch.save({"w": torch.zeros(1)}, tmp_path / "policy_seed2.pt")
     torch.save({"w": torch.ones(1)}, tmp_path / "network_seed2.pt")
     assert torch.equal(kind_of("ppo-default").load_weights(tmp_path, 2)["w"], torch.ones(1))
+
+
+def test_a_saved_dqn_network_flies_as_the_policy_it_was_trained_as(tmp_path):
+    from agents.config import PRESET_ENVIRONMENTS
+    from lander.config import make_config
+
+    kind = kind_of("reward-optimised")
+    scenario, overrides = PRESET_ENVIRONMENTS["reward-optimised"]
+    env = make_config(scenario, **overrides)
+    output = kind.train(kind.make_config("reward-optimised"), env, [3, 5], 2)
+    kind.save_weights(output, tmp_path)
+    assert kind.policy_of is not None
+    flown = {}
+    for policy, seed in zip(output.policies, output.seeds, strict=True):
+        _, trained = kind.evaluate(policy, 6, env, 3)
+        _, saved = kind.evaluate(kind.policy_of(kind.load_weights(tmp_path, seed)), 6, env, 3)
+        pd.testing.assert_frame_equal(saved, trained)
+        flown[seed] = saved
+    # the same test episodes flown by the two seeds' networks differ: the weights matter
+    assert not flown[3].equals(flown[5])
