@@ -320,8 +320,7 @@ def _build_tracking_template(template: Path) -> None:
     with tempfile.TemporaryDirectory(dir=template.parent) as work:
         db = Path(work) / "mlflow.db"
         uri = f"sqlite:///{db}"
-        SqlAlchemyStore(uri, (Path(work) / "artifacts").as_uri())
-        SqlAlchemyStore._engine_map.pop(uri).dispose()
+        SqlAlchemyStore(uri, (Path(work) / "artifacts").as_uri()).engine.dispose()
         connection = sqlite3.connect(db)
         try:
             with connection:  # MLflow makes it again in each new store, with that store's root

@@ -36,7 +36,12 @@ REPO = Path(__file__).resolve().parents[2]
 
 def _new_store(db: Path, cache: Path) -> tuple[dict, str]:
     """Open a new store at ``db`` in a fresh interpreter that runs in ``db``'s folder."""
-    env = {**os.environ, "XDG_CACHE_HOME": str(cache), "PYTHONPATH": str(REPO)}
+    env = {
+        **os.environ,
+        "XDG_CACHE_HOME": str(cache),
+        "PYTHONPATH": str(REPO),
+        "MLFLOW_LOGGING_LEVEL": "INFO",  # `lander` in this process sets WARNING for its runs
+    }
     done = subprocess.run(
         [sys.executable, "-c", PROBE, f"sqlite:///{db}"],
         capture_output=True,
