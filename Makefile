@@ -8,6 +8,11 @@ BIN    := $(VENV)/bin
 # pip's own configured index serves everything else; TORCH_INDEX is only added to it.
 TORCH_SPEC  ?= torch==2.13.0
 TORCH_INDEX ?=
+# The default suite runs in this many processes (pytest-xdist), one test file at a time in
+# each, so that a file's Ray and other module fixtures stay its own. Its tests spend much of
+# their time waiting on processes they start (Ray, servers, `lander` commands), so two
+# processes on two cores take about half the time of one. TEST_WORKERS=0: one process.
+TEST_WORKERS ?= 2
 
 .PHONY: install system-deps quickstart test lint format bench clean
 
@@ -31,7 +36,7 @@ quickstart: install
 	$(BIN)/lander quickstart
 
 test: install
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 lint: install  # ruff, mypy, and the layering contract (import-linter)
 	$(BIN)/ruff check .

@@ -9,14 +9,19 @@ from typing import Any
 import pandas as pd
 
 from agents.dqn import DQNTrainer, curve_frame
+from lander.vocabulary import Z_POSITION
+
+RECORDED_SINCE = (Z_POSITION,)
+"""Episode columns that the fixtures' old code did not record yet."""
 
 
 def rows_mismatch(trainer: DQNTrainer, rows: list[Any]) -> str | None:
-    """How the trainer's episode rows differ from ``rows``, or None when they are equal."""
+    """How the trainer's episode rows differ from ``rows``, or None when they are equal
+    (in the columns the old code recorded; the trainer's frame may add RECORDED_SINCE)."""
+    ours, old = curve_frame(trainer.rows), curve_frame(rows)
+    added = [c for c in ours.columns if c not in old.columns and c in RECORDED_SINCE]
     try:
-        pd.testing.assert_frame_equal(
-            curve_frame(trainer.rows), curve_frame(rows), check_exact=True
-        )
+        pd.testing.assert_frame_equal(ours.drop(columns=added), old, check_exact=True)
     except AssertionError as exc:
         return f"episode rows: {exc}"
     return None
