@@ -165,13 +165,13 @@ def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
         reasons = _fail_reasons(default_tracking_uri(root), spec.name)
         why = f": {reasons[0]}" if reasons else "; rerun the same command to resume"
         raise RuntimeError(f"study {spec.name!r}: no finished trial for {missing}{why}")
+    phase = f"Table {setup.result_id}: tests flown again from stored networks"
+
+    def report(done: int, total: int) -> None:
+        context.report(phase, done, total, "seed")
+
     out = {}
     for column, value in setup.columns.items():
-        phase = f"Table {setup.result_id}: tests flown again from stored networks"
-
-        def report(done: int, total: int, phase: str = phase) -> None:
-            context.report(phase, done, total, "seed")
-
         trained, note = retest(
             default_tracking_uri(root),
             spec,

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.usefixtures("local_ray")
 
 @pytest.mark.parametrize(
     ("result_id", "tested_as"),
-    [("4.3", "4.4"), pytest.param("4.6", "4.7", marks=pytest.mark.slow)],  # 4.3's runner
+    [("4.3", "4.4"), ("4.6", "4.7")],
 )
 def test_a_search_table_at_smoke_scale(
     result_id: str, tested_as: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]

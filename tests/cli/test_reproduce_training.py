@@ -71,18 +71,8 @@ def table_4_4(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     return workspace / "runs" / "reproduce", buffer.getvalue()
 
 
-SLOW = pytest.mark.slow  # the same runner as 4.4's; the default run keeps under 15 minutes
-
-
 @pytest.mark.parametrize(
-    ("result_id", "seeds"),
-    [
-        ("4.4", 2),
-        pytest.param("4.7", 2, marks=SLOW),
-        pytest.param("5.4", 2, marks=SLOW),
-        pytest.param("A.3", 2, marks=SLOW),
-        pytest.param("4.5", 1, marks=SLOW),
-    ],
+    ("result_id", "seeds"), [("4.4", 2), ("4.7", 2), ("5.4", 2), ("A.3", 2), ("4.5", 1)]
 )
 def test_smoke_scale_writes_the_table_beside_the_thesis(
     result_id: str,
