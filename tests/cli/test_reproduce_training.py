@@ -22,7 +22,8 @@ def _label(key: str) -> str:
 
 
 def _check_table(result_id: str, written: str, seeds: int) -> None:
-    """Every thesis row as the data holds it, and after it our chosen seed and the pool."""
+    """Every thesis row as the data holds it, and after it our chosen seed and the pool
+    (the seed alone when the column has one)."""
     table = thesis_data().table(result_id)
     grid = _grids(written)[0]
     with_column = any(r.column for r in table.rows)
@@ -48,9 +49,10 @@ def _check_table(result_id: str, written: str, seeds: int) -> None:
             ours.setdefault((column, metric), []).append(source)
     assert thesis_seen == {(r.column, r.metric) for r in table.rows}
     for (column, metric), sources in ours.items():
-        assert len(sources) == 2, (column, metric, sources)
+        # a column of one seed shows it once: the pool would repeat it
+        assert len(sources) == (2 if seeds > 1 else 1), (column, metric, sources)
         assert sources[0].startswith("ours: seed ")
-        assert sources[1] == f"ours: {seeds} seeds pooled"
+        assert sources[1:] == ([f"ours: {seeds} seeds pooled"] if seeds > 1 else [])
     assert {c for c, _ in ours} == {r.column for r in table.rows}
 
 
@@ -93,7 +95,7 @@ def test_smoke_scale_writes_the_table_beside_the_thesis(
     assert written.split("\n", 1)[0].endswith("), smoke scale")
     assert written.startswith(f"## Table {result_id} (thesis §")
     _check_table(result_id, written, seeds)
-    assert f"- seeds: 0-{seeds - 1}" in written
+    assert f"- seeds: {'0' if seeds == 1 else f'0-{seeds - 1}'}" in written
     # recorded in MLflow: a trial run per column, a seed run per seed
     client = MlflowClient(f"sqlite:///{out / 'stores' / 'smoke' / 'mlflow.db'}")
     experiment = client.get_experiment_by_name(f"reproduce-{result_id}-smoke")
