@@ -103,6 +103,8 @@ def available_devices() -> list[str]:
 def _device(text: str) -> str:
     if text not in DEVICES:
         raise argparse.ArgumentTypeError(f"{text!r} is not a device; allowed: {', '.join(DEVICES)}")
+    if text == "cpu":  # every machine has one; asking torch would import it at every parse
+        return text
     here = available_devices()
     if text not in here:
         raise argparse.ArgumentTypeError(

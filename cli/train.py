@@ -41,7 +41,14 @@ from agents.registry import (
     kind_of,
 )
 from cli import options
-from cli.args import existing_file, nonnegative_int, output_dir, positive_int
+from cli.args import (
+    check_seed_count,
+    check_seed_range,
+    existing_file,
+    nonnegative_int,
+    output_dir,
+    positive_int,
+)
 from lander.config import SCENARIOS, EnvConfig, make_config
 from lander.demo_file import DemoFileError, load_for
 from lander.stats import terminal_table_markdown
@@ -64,12 +71,12 @@ def parse_seeds(text: str) -> list[int]:
         raise ValueError(
             f"--seeds {text!r}: expected a range like 0-7 or a list like 1,4,9"
         ) from None
-    for lo, hi in ranges:
-        if hi < lo:
-            raise ValueError(
-                f"--seeds {text!r}: the range {lo}-{hi} ends below its start; "
-                f"allowed: LOW-HIGH with LOW <= HIGH, e.g. {hi}-{lo}"
-            )
+    try:
+        for lo, hi in ranges:
+            check_seed_range(text, lo, hi)
+        check_seed_count(text, sum(hi - lo + 1 for lo, hi in ranges))
+    except ValueError as exc:
+        raise ValueError(f"--seeds {exc}") from None
     seeds = [seed for lo, hi in ranges for seed in range(lo, hi + 1)]
     if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
         raise ValueError(f"--seeds {text!r}: seeds must be distinct integers >= 0, at least one")

@@ -18,7 +18,14 @@ from pathlib import Path
 from typing import Any
 
 from cli import options
-from cli.args import int_at_least, markdown_file, nonnegative_int, positive_int
+from cli.args import (
+    check_seed_count,
+    check_seed_range,
+    int_at_least,
+    markdown_file,
+    nonnegative_int,
+    positive_int,
+)
 from cli.sweep import Bars
 from lander.vocabulary import VALIDATION_TABLE_FILE
 from studies.stores import check_ray_address, default_storage, default_tracking_uri
@@ -33,8 +40,11 @@ def seed_range(text: str) -> list[int]:
             f"{text!r}: expected A-B, two integers with 0 <= A <= B (e.g. 100-107)"
         )
     low, high = int(first), int(last) if sep else int(first)
-    if low > high:
-        raise argparse.ArgumentTypeError(f"{text!r}: A is greater than B; expected A <= B")
+    try:
+        check_seed_range(text, low, high)
+        check_seed_count(text, high - low + 1)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     return list(range(low, high + 1))
 
 

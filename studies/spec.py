@@ -621,6 +621,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if path.is_dir():
         raise SpecError(f"{path}: is a folder; allowed: a spec file (.toml)")
+    if path.exists() and not path.is_file():
+        raise SpecError(f"{path}: not a regular file; allowed: a spec file (.toml)")
     if not path.is_file():
         raise SpecError(f"{path}: no such spec file")
     try:

@@ -283,8 +283,10 @@ def tracking_template() -> Path:
     version, in the user's cache folder (``$XDG_CACHE_HOME``, else ``~/.cache``)."""
     import mlflow
 
-    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(cache) / "lander" / f"mlflow-{mlflow.__version__}.db"
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or "")
+    if not cache.is_absolute():  # unset, or relative: the XDG rules ignore a relative one
+        cache = Path.home() / ".cache"
+    return cache / "lander" / f"mlflow-{mlflow.__version__}.db"
 
 
 def seed_tracking_store(path: Path) -> None:
@@ -294,13 +296,16 @@ def seed_tracking_store(path: Path) -> None:
     each time. The template is the first store this MLflow version built here, less its
     default experiment; a copy is MLflow's schema byte for byte, and MLflow opens it as any
     store (its schema check, then its default experiment under the new store's artifact
-    root). An existing ``path`` is left alone; where the cache cannot be written, MLflow
-    builds the store itself.
+    root). An existing ``path`` is left alone; a template that is not an empty, migrated
+    store (a damaged file) is built again; where the cache cannot be written, MLflow builds
+    the store itself.
     """
     if path.exists() or not path.parent.is_dir():
         return
     template = tracking_template()
     try:
+        if template.is_file() and not _is_template(template):
+            template.unlink()
         if not template.is_file():
             _build_tracking_template(template)
         part = path.with_name(f".{path.name}.{os.getpid()}.part")
@@ -309,8 +314,22 @@ def seed_tracking_store(path: Path) -> None:
             os.link(part, path)  # fails if another process made the store meanwhile
         finally:
             part.unlink()
-    except OSError:
+    except (OSError, ValueError, sqlite3.Error):
         return
+
+
+def _is_template(path: Path) -> bool:
+    """Whether ``path`` is an SQLite database of MLflow's schema without experiments."""
+    try:
+        connection = sqlite3.connect(f"{path.as_uri()}?mode=ro", uri=True)
+        try:
+            (version,) = connection.execute("SELECT version_num FROM alembic_version").fetchone()
+            (experiments,) = connection.execute("SELECT count(*) FROM experiments").fetchone()
+        finally:
+            connection.close()
+    except (sqlite3.Error, TypeError, ValueError):
+        return False
+    return bool(version) and experiments == 0
 
 
 def _build_tracking_template(template: Path) -> None:

@@ -38,6 +38,8 @@ def _loaded_after(statement: str) -> list[str]:
         # The parser of every subcommand: `lander --help`, a bad option. Each command
         # imports its own libraries when it runs (torch: only those that train or fly).
         ("import cli.main; cli.main.build_parser()", ()),
+        # ... and a command's options, parsed (`lander train`'s --device default among them)
+        ("import cli.main; cli.main.build_parser().parse_command(['train', '--out', 'x'])", ()),
         # `lander reproduce` lists the IDs, and `lander reproduce BAD` refuses, from the
         # catalogue alone; the runners load when an ID runs.
         ("import cli.reproduce; cli.reproduce.listing()", ()),

@@ -27,6 +27,10 @@ if TYPE_CHECKING:
     from studies.spec import StudySpec
 
 
+ANEW = "train it anew: the same command with a new --out folder"
+"""What a refusal tells the user to do: the stored tests cannot be completed."""
+
+
 def lacking(trained: Trained, metrics: Sequence[str]) -> list[int]:
     """The seeds whose stored test episodes lack one of ``metrics``."""
     return [s for s, t in trained.tests.items() if any(m not in t.columns for m in metrics)]
@@ -69,7 +73,7 @@ def retest(
     if kind.policy_of is None:
         raise StudyError(
             f"study {spec.name!r}: its tests lack {missing} and the {kind.name} agent's "
-            "stored networks cannot be flown again; run it anew"
+            f"stored networks cannot be flown again; {ANEW}"
         )
     _, env = spec.configs(params)
     test_env = env.replace(**spec.test_env) if spec.test_env else env
@@ -109,14 +113,19 @@ def _missing(trained: Trained, seeds: Sequence[int], metrics: Sequence[str]) -> 
 def _check_same(stored: pd.DataFrame, flown: pd.DataFrame, where: str) -> None:
     """Refuse a new test that is not the stored one in every column the stored one has."""
     if len(stored) != len(flown):
-        raise StudyError(f"{where}: {len(flown)} test episodes flown, {len(stored)} stored")
+        raise StudyError(f"{where}: {len(flown)} test episodes flown, {len(stored)} stored; {ANEW}")
+    unknown = [c for c in stored.columns if c not in flown.columns]
+    if unknown:
+        raise StudyError(
+            f"{where}: the stored test has columns that no test records ({unknown}); {ANEW}"
+        )
     old = stored.sort_values("episode", ignore_index=True)
     new = flown.sort_values("episode", ignore_index=True)
-    differ = [c for c in old.columns if c not in new.columns or not _same(old[c], new[c])]
+    differ = [c for c in old.columns if not _same(old[c], new[c])]
     if differ:
         raise StudyError(
             f"{where}: flown again from its stored network, its test differs from the stored "
-            f"one in {differ} (another machine, or another version of the code?); run it anew"
+            f"one in {differ} (another machine, or another version of the code?); {ANEW}"
         )
 
 
@@ -125,4 +134,4 @@ def _same(old: pd.Series, new: pd.Series) -> bool:
     return bool(np.array_equal(old.to_numpy(), new.to_numpy(), equal_nan=nan_equal))
 
 
-__all__ = ["lacking", "retest"]
+__all__ = ["ANEW", "lacking", "retest"]

@@ -48,6 +48,7 @@ CASES: list[tuple[list[str], str]] = [
     (["sweep", MALFORMED], "b-malformed.toml: not valid TOML"),
     (["sweep", "nope.toml"], "nope.toml: no such spec file"),
     (["sweep", str(SPECS)], "specs: is a folder; allowed: a spec file (.toml)"),
+    (["sweep", "/dev/null"], "/dev/null: not a regular file; allowed: a spec file (.toml)"),
     (["sweep", UNKNOWN_FIELD], "b-unknown-field.toml: bogus_field"),
     # every value a trial can draw is checked before a study exists, not only the first
     (

@@ -19,6 +19,7 @@ CASES = [
     (["train", "--out", "run", "--threads", "0"], "--threads"),
     ([*TRAIN, "--seeds", "0-x"], "--seeds"),
     ([*TRAIN, "--seeds", "7-0"], "--seeds '7-0': the range 7-0 ends below its start; allowed"),
+    ([*TRAIN, "--seeds", "0-1000000000"], "1000000001 seeds; allowed: at most 10000"),
     ([*TRAIN, "--seeds", ""], "--seeds"),
     ([*TRAIN, "--seeds", "1,1"], "--seeds"),
     ([*TRAIN, "--seeds", "-3"], "--seeds"),

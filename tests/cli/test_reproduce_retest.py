@@ -90,5 +90,6 @@ def test_a_stored_test_the_network_does_not_give_again_is_refused(
     assert result.error_lines[-1:] == [
         "lander reproduce: error: study 'reproduce-A.3-smoke', seed 0: flown again from its stored "
         "network, its test differs from the stored one in ['fuel_kg'] (another machine, or "
-        "another version of the code?); run it anew"
+        "another version of the code?); train it anew: the same command with a new --out "
+        "folder"
     ]

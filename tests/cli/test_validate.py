@@ -129,7 +129,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(
         ],
         "study 'v-empty' has no complete trials": ["v-empty", "--top-k", "1", "--seeds", "10-11"],
         "argument --seeds: '10-x': expected A-B": [STUDY, "--top-k", "2", "--seeds", "10-x"],
-        "argument --seeds: '11-10': A is greater than B": [
+        "argument --seeds: '11-10': the range 11-10 ends below its start; allowed: LOW-HIGH": [
             STUDY,
             "--top-k",
             "2",

@@ -34,10 +34,11 @@ print(json.dumps({
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _new_store(db: Path, cache: Path) -> tuple[dict, str]:
+def _new_store(db: Path, cache: Path | str, **extra: str) -> tuple[dict, str]:
     """Open a new store at ``db`` in a fresh interpreter that runs in ``db``'s folder."""
     env = {
         **os.environ,
+        **extra,
         "XDG_CACHE_HOME": str(cache),
         "PYTHONPATH": str(REPO),
         "MLFLOW_LOGGING_LEVEL": "INFO",  # `lander` in this process sets WARNING for its runs
@@ -76,3 +77,25 @@ def test_without_a_writable_cache_mlflow_builds_the_store_itself(tmp_path: Path)
         found, said = _new_store(tmp_path / name, blocked)
         assert MIGRATING in said
         assert found["metric"] == 2.5 and found["experiments"] == ["Default", "e"]
+
+
+def test_a_damaged_template_is_built_again(tmp_path: Path):
+    cache = tmp_path / "cache"
+    first, _ = _new_store(tmp_path / "a.db", cache)
+    template = Path(first["template"])
+    template.write_bytes(b"not a database at all")
+    found, said = _new_store(tmp_path / "b.db", cache)
+    assert MIGRATING in said  # built again, then copied
+    assert found["metric"] == 2.5 and found["experiments"] == ["Default", "e"]
+    _, said = _new_store(tmp_path / "c.db", cache)
+    assert MIGRATING not in said  # the new template serves the next store
+
+
+def test_a_relative_cache_folder_is_ignored_as_the_xdg_rules_say(tmp_path: Path):
+    home = tmp_path / "home"
+    home.mkdir()
+    found, _ = _new_store(tmp_path / "a.db", "relative-cache", HOME=str(home))
+    assert Path(found["template"]) == home / ".cache" / "lander" / Path(found["template"]).name
+    assert Path(found["template"]).is_file()
+    assert not (tmp_path / "relative-cache").exists()
+    assert found["metric"] == 2.5
