@@ -132,16 +132,15 @@ MAX_SEEDS = 10_000
 """The most seeds one option may name (a mistyped range would otherwise fill the memory)."""
 
 
-def check_seed_range(text: str, low: int, high: int) -> None:
-    """Refuse a range ``low-high`` of ``text`` that ends below its start (ValueError)."""
-    if high < low:
-        raise ValueError(
-            f"{text!r}: the range {low}-{high} ends below its start; "
-            f"allowed: LOW-HIGH with LOW <= HIGH, e.g. {high}-{low}"
-        )
-
-
-def check_seed_count(text: str, count: int) -> None:
-    """Refuse more than :data:`MAX_SEEDS` seeds named by ``text`` (ValueError)."""
+def check_seed_ranges(text: str, ranges: list[tuple[int, int]]) -> None:
+    """Refuse (ValueError) a range ``low-high`` of ``text`` that ends below its start, and
+    more than :data:`MAX_SEEDS` seeds in all."""
+    for low, high in ranges:
+        if high < low:
+            raise ValueError(
+                f"{text!r}: the range {low}-{high} ends below its start; "
+                f"allowed: LOW-HIGH with LOW <= HIGH, e.g. {high}-{low}"
+            )
+    count = sum(high - low + 1 for low, high in ranges)
     if count > MAX_SEEDS:
         raise ValueError(f"{text!r}: {count} seeds; allowed: at most {MAX_SEEDS}")

@@ -42,8 +42,7 @@ from agents.registry import (
 )
 from cli import options
 from cli.args import (
-    check_seed_count,
-    check_seed_range,
+    check_seed_ranges,
     existing_file,
     nonnegative_int,
     output_dir,
@@ -72,9 +71,7 @@ def parse_seeds(text: str) -> list[int]:
             f"--seeds {text!r}: expected a range like 0-7 or a list like 1,4,9"
         ) from None
     try:
-        for lo, hi in ranges:
-            check_seed_range(text, lo, hi)
-        check_seed_count(text, sum(hi - lo + 1 for lo, hi in ranges))
+        check_seed_ranges(text, ranges)
     except ValueError as exc:
         raise ValueError(f"--seeds {exc}") from None
     seeds = [seed for lo, hi in ranges for seed in range(lo, hi + 1)]

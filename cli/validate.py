@@ -19,8 +19,7 @@ from typing import Any
 
 from cli import options
 from cli.args import (
-    check_seed_count,
-    check_seed_range,
+    check_seed_ranges,
     int_at_least,
     markdown_file,
     nonnegative_int,
@@ -41,8 +40,7 @@ def seed_range(text: str) -> list[int]:
         )
     low, high = int(first), int(last) if sep else int(first)
     try:
-        check_seed_range(text, low, high)
-        check_seed_count(text, high - low + 1)
+        check_seed_ranges(text, [(low, high)])
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return list(range(low, high + 1))

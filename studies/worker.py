@@ -273,15 +273,9 @@ def record_seeds(
             out.seed_losses[seed] = loss
             metrics.append(Metric(LOSS, loss, _now(), 0))
             if task.test_episodes > 0:
-                from agents.evaluate import evaluate
-
                 test_env = env.replace(**task.test_env) if task.test_env else env
-                table, test_frame = evaluate(
-                    result.policies[i],
-                    task.test_episodes,
-                    config=test_env,
-                    seed=seed,
-                    continuous=kind.continuous,
+                table, test_frame = kind.evaluate(
+                    result.policies[i], task.test_episodes, test_env, seed
                 )
                 metrics.extend(_table_metrics(table))
                 extra[run_id] = {

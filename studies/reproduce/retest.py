@@ -43,8 +43,9 @@ def retest(
     trained: Trained,
     metrics: Sequence[str],
     report: Callable[[int, int], None] | None = None,
-) -> tuple[Trained, str | None]:
-    """``trained`` with the test of every seed that lacks one of ``metrics`` flown again.
+) -> Trained:
+    """``trained`` with the test of every seed that lacks one of ``metrics`` flown again,
+    and a note for the table saying so in its ``retested``.
 
     Args:
         tracking_uri: the store of the seeds' runs.
@@ -54,15 +55,16 @@ def retest(
         report: called with (seeds done, seeds to do) as the tests fly.
 
     Returns:
-        (the seeds with complete tests, a note for the table; None: nothing was flown).
+        the seeds with complete tests (``trained`` itself when none lacked a metric).
 
     Raises:
         StudyError: the agent kind cannot fly a stored network, a network is missing, or
-            a new test differs from the stored one in a column both have.
+            a new test is not the stored one (its episode count, a column it does not
+            record, a value of a column both have).
     """
     seeds = lacking(trained, metrics)
     if not seeds:
-        return trained, None
+        return trained
     from mlflow.tracking import MlflowClient
 
     from agents.registry import kind_of
@@ -103,7 +105,7 @@ def retest(
         f"{len(seeds)} seeds were tested again from their stored networks, with the same "
         "environment and episode seeds, and every stored column came out the same."
     )
-    return replace(trained, tests=tests), note
+    return replace(trained, tests=tests, retested=note)
 
 
 def _missing(trained: Trained, seeds: Sequence[int], metrics: Sequence[str]) -> list[str]:

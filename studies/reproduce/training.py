@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -170,18 +170,11 @@ def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
     def report(done: int, total: int) -> None:
         context.report(phase, done, total, "seed")
 
-    out = {}
-    for column, value in setup.columns.items():
-        trained, note = retest(
-            default_tracking_uri(root),
-            spec,
-            {setup.key: value},
-            by_value[str(value)],
-            setup.metrics,
-            report,
-        )
-        out[column] = replace(trained, retested=note)
-    return out
+    uri = default_tracking_uri(root)
+    return {
+        column: retest(uri, spec, {setup.key: value}, by_value[str(value)], setup.metrics, report)
+        for column, value in setup.columns.items()
+    }
 
 
 def read_trials(tracking_uri: str, name: str, key: str | None = None) -> dict[str, Trained]:
