@@ -136,7 +136,6 @@ class DQNTrainer:
         initial = [p.to(self.device) for p in init_params(sizes, [s.init for s in streams])]
         self._rmsprop = FlatRMSprop(initial, config.lr, config.rms_alpha, config.rms_eps)
         self.params = self._rmsprop.params  # views of one buffer
-        self.optimizer = self._rmsprop.optimizer  # its state_dict is the checkpoint's
         self.target = [p.detach().clone() for p in self.params]
         self.memory = ReplayMemory(k, config.replay_capacity, env_config.obs_dim, self.device)
         self.demos = (
@@ -292,6 +291,12 @@ class DQNTrainer:
         self._loss_sum[i], self._updates[i] = 0.0, 0
         if self.episode_count[i] >= self.n_episodes:
             self.active[i] = False
+
+    @property
+    def optimizer(self) -> torch.optim.RMSprop:
+        """torch's RMSprop over :attr:`params`; its ``state_dict`` is the checkpoint's and
+        its ``param_groups`` the hyperparameters of the next update (made on first use)."""
+        return self._rmsprop.optimizer
 
     @property
     def finished(self) -> bool:
@@ -484,7 +489,7 @@ CHECKPOINT_FIELDS: dict[str, tuple[str, _Codec]] = {
             lambda old, s: [t.to(o.device, copy=True) for o, t in zip(old, s, strict=True)],
         ),
     ),
-    "optimizer": ("optimizer", _STATE_DICT),
+    "optimizer": ("_rmsprop", _STATE_DICT),  # torch's RMSprop state_dict
     "memory": ("memory", _STATE_DICT),
     "global_step": ("global_step", _VALUE),
     "episode_count": ("episode_count", _LIST),

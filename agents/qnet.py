@@ -7,8 +7,10 @@ on seed k's slice (on CPU ``bmm`` gives bitwise-identical rows for K = 1 and K =
 
 from __future__ import annotations
 
+import inspect
 import itertools
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -101,8 +103,13 @@ class FlatRMSprop:
 
     :attr:`optimizer` is a real ``torch.optim.RMSprop`` over :attr:`params` (views of the
     buffer): its ``param_groups`` give the step its hyperparameters (so they can change
-    in flight) and its ``state_dict`` is torch's, so checkpoints keep their layout. Its
-    state (steps, square averages) is held in flat buffers from the first step on; a
+    in flight). :meth:`state_dict` is torch's, so checkpoints keep their layout. torch's
+    optimiser is made on first use (a hyperparameter change, a load), not before: the
+    first one a process makes imports ``torch._dynamo``, about 1.5 s of a fresh Ray
+    worker, which a run that only checkpoints need not pay. Until then the step uses the
+    hyperparameters given here and :meth:`state_dict` writes torch's layout itself.
+
+    The state (steps, square averages) is held in flat buffers from the first step on; a
     loaded state is adopted at the next step. The step is ``_single_tensor_rmsprop``'s:
     ``square_avg.mul_(alpha).addcmul_(g, g, value=1 - alpha)``,
     ``avg = square_avg.sqrt().add_(eps)``, ``param.addcdiv_(g, avg, value=-lr)``, the
@@ -113,13 +120,43 @@ class FlatRMSprop:
         self.flat, self.params = flatten(params)
         # The caller writes the gradients into these before each step.
         self.flat_grads, self.grads = flatten([torch.zeros_like(p) for p in params])
-        self.optimizer = torch.optim.RMSprop(self.params, lr=lr, alpha=alpha, eps=eps)
-        self.optimizer.register_load_state_dict_post_hook(self._forget)
+        self._group = {**_rmsprop_defaults(), "lr": lr, "alpha": alpha, "eps": eps}
+        """The one param group's hyperparameters, until torch's optimiser is made."""
+        self._optimizer: torch.optim.RMSprop | None = None
         self._square_avg: torch.Tensor | None = None  # flat; None until the first step
+        self._square_views: Params = []  # one view of it per weight
         self._steps: torch.Tensor | None = None
 
+    @property
+    def optimizer(self) -> torch.optim.RMSprop:
+        """torch's optimiser over :attr:`params`, holding (views of) the state so far."""
+        if self._optimizer is None:
+            self._optimizer = torch.optim.RMSprop(self.params, **self._group)
+            self._optimizer.register_load_state_dict_post_hook(self._forget)
+            if self._steps is not None:
+                self._expose_state(self._steps, self._square_views)
+        return self._optimizer
+
+    def state_dict(self) -> dict[str, Any]:
+        """torch's ``RMSprop.state_dict()`` of this optimiser, without making torch's
+        optimiser if it was not made yet."""
+        if self._optimizer is not None:
+            return self._optimizer.state_dict()
+        state: dict[int, dict[str, torch.Tensor]] = {}
+        if self._steps is not None:
+            state = {
+                i: {"step": self._steps[i], "square_avg": self._square_views[i]}
+                for i in range(len(self.params))
+            }
+        group = {**self._group, "params": list(range(len(self.params)))}
+        return {"state": state, "param_groups": [group]}
+
+    def load_state_dict(self, saved: dict[str, Any]) -> None:
+        """Load a ``state_dict`` (through torch's optimiser, which checks it)."""
+        self.optimizer.load_state_dict(saved)
+
     def step(self) -> None:
-        group = self.optimizer.param_groups[0]
+        group = self._group if self._optimizer is None else self._optimizer.param_groups[0]
         lr, alpha, eps = group["lr"], group["alpha"], group["eps"]
         if self._square_avg is None or self._steps is None:
             self._square_avg, self._steps = self._adopt_state()
@@ -130,26 +167,43 @@ class FlatRMSprop:
         self.flat.addcdiv_(g, avg, value=-lr)
 
     def _adopt_state(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The optimiser's state in flat buffers: a copy of what it holds (after a load),
-        or zeros, as torch's first step creates them; the optimiser then holds views."""
-        group = self.optimizer.param_groups[0]
-        if group["momentum"] or group["centered"] or group["weight_decay"] or group["maximize"]:
+        """The state in flat buffers: a copy of what torch's optimiser holds (after a
+        load), or zeros, as torch's first step creates them; the optimiser, once made,
+        then holds views of them."""
+        group = self._group if self._optimizer is None else self._optimizer.param_groups[0]
+        if any(group[k] for k in ("momentum", "centered", "weight_decay", "maximize")):
             raise ValueError("FlatRMSprop has no momentum, centring or weight decay")
         steps = torch.zeros(len(self.params))  # on the host, as torch keeps them
         squares = [torch.zeros_like(p) for p in self.params]
-        for i, p in enumerate(self.params):
-            state = self.optimizer.state[p]
-            if state:
-                steps[i] = state["step"]
-                squares[i].copy_(state["square_avg"])
-        square_avg, views = flatten(squares)
-        for i, p in enumerate(self.params):
-            self.optimizer.state[p] = {"step": steps[i], "square_avg": views[i]}
+        if self._optimizer is not None:
+            for i, p in enumerate(self.params):
+                state = self._optimizer.state[p]
+                if state:
+                    steps[i] = state["step"]
+                    squares[i].copy_(state["square_avg"])
+        square_avg, self._square_views = flatten(squares)
+        if self._optimizer is not None:
+            self._expose_state(steps, self._square_views)
         return square_avg, steps
+
+    def _expose_state(self, steps: torch.Tensor, squares: Params) -> None:
+        assert self._optimizer is not None
+        for i, p in enumerate(self.params):
+            self._optimizer.state[p] = {"step": steps[i], "square_avg": squares[i]}
 
     def _forget(self, optimizer: torch.optim.Optimizer) -> None:
         # A loaded state replaced the optimiser's tensors: adopt them at the next step.
         self._square_avg = self._steps = None
+
+
+def _rmsprop_defaults() -> dict[str, Any]:
+    """torch's RMSprop hyperparameters and their defaults, as its param group holds them."""
+    signature = inspect.signature(torch.optim.RMSprop.__init__)
+    return {
+        name: p.default
+        for name, p in signature.parameters.items()
+        if p.default is not inspect.Parameter.empty
+    }
 
 
 def select(params: Params, seeds: Sequence[int]) -> Params:

@@ -9,7 +9,9 @@
   MLflow building the schema itself (the cache made unwritable);
 - without ``--quick``: ``lander reproduce 4.4 --scale smoke`` from nothing (a new folder,
   a local Ray started and stopped by the command), the cold smoke run the test suite's
-  shared Ray does not show.
+  shared Ray does not show; against the same with each of Ray's workers importing
+  ``torch._dynamo`` first (a ``sitecustomize`` on PYTHONPATH), which is what making
+  torch's RMSprop cost each worker before the DQN trainer made it only when asked for.
 
 Each figure is the median over --repeats runs.
 """
@@ -43,8 +45,18 @@ print(time.perf_counter() - t)
 """
 
 
-def _env(**extra: str) -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(ROOT), "RAY_worker_niceness": "0", **extra}
+#: The baseline's ``sitecustomize``; every Python process of the run imports it (they
+#: inherit PYTHONPATH), and Ray's workers act on it.
+PRELOAD_DYNAMO = """
+import sys
+if "default_worker.py" in " ".join(sys.orig_argv):
+    import torch._dynamo
+"""
+
+
+def _env(*paths: Path, **extra: str) -> dict[str, str]:
+    pythonpath = os.pathsep.join([*map(str, paths), str(ROOT)])
+    return {**os.environ, "PYTHONPATH": pythonpath, "RAY_worker_niceness": "0", **extra}
 
 
 def wall(argv: list[str], env: dict[str, str], cwd: Path) -> float:
@@ -84,13 +96,19 @@ def main() -> None:
         results["new_store_copied_s"] = statistics.median(copied)
         results["new_store_built_s"] = statistics.median(built)
         if not args.quick:
-            smoke = []
-            for i in range(repeats):
-                out = tmp / f"smoke{i}"
-                argv = [*LANDER, "reproduce", "4.4", "--scale", "smoke", "--out", str(out)]
-                smoke.append(wall(argv, _env(XDG_CACHE_HOME=str(cache)), tmp))
+            preload = tmp / "preload"
+            preload.mkdir()
+            (preload / "sitecustomize.py").write_text(PRELOAD_DYNAMO)
+            smoke, dynamo = [], []
+            for i in range(repeats):  # interleaved, so that load changes hit both alike
+                for label, runs, paths in (("s", smoke, ()), ("d", dynamo, (preload,))):
+                    out = tmp / f"smoke-{label}{i}"
+                    argv = [*LANDER, "reproduce", "4.4", "--scale", "smoke", "--out", str(out)]
+                    runs.append(wall(argv, _env(*paths, XDG_CACHE_HOME=str(cache)), tmp))
             results["smoke_4_4_cold_s"] = statistics.median(smoke)
+            results["smoke_4_4_cold_dynamo_first_s"] = statistics.median(dynamo)
             results["smoke_4_4_cold_runs_s"] = smoke
+            results["smoke_4_4_cold_dynamo_first_runs_s"] = dynamo
         results["runs"] = {"help_s": help_s, "help_with_torch_s": torch_s}
         results["store_runs"] = {"copied_s": copied, "built_s": built}
     write_json(args.json, results)

@@ -12,6 +12,7 @@ import pytest
 
 HEAVY = (
     "torch",
+    "torch._dynamo",
     "mlflow",
     "optuna",
     "ray",
@@ -49,6 +50,15 @@ def _loaded_after(statement: str) -> list[str]:
         ("import studies.worker", ("mlflow",)),
         # A sweep's driver asks Optuna and records to MLflow; only its workers train.
         ("from studies.engine import StudyDriver", ("mlflow", "optuna")),
+        # A DQN run, checkpoints and all, makes no torch optimiser: the first one a
+        # process makes imports torch._dynamo (about 1.5 s of a fresh worker).
+        (
+            "import tempfile; from agents.config import DQNConfig; from agents.dqn import "
+            "DQNTrainer; from lander.config import make_config; DQNTrainer(DQNConfig("
+            "hidden=(8,), batch_size=4), make_config('nominal', max_steps=40), [0, 1], 2)"
+            ".run(checkpoint_dir=tempfile.mkdtemp(), checkpoint_every_steps=10)",
+            ("torch",),
+        ),
     ],
 )
 def test_a_fresh_process_loads_only_what_it_needs(statement: str, allowed: tuple[str, ...]):

@@ -110,7 +110,7 @@ def _search(
     return Entry(
         table_id,
         title,
-        _scales(both(100, 8, 4000, 5000), both(reduced_trials, 4, 500, 5000), both(2, 2, 3, 5)),
+        _scales(both(100, 8, 4000, 5000), both(reduced_trials, 4, 500, 5000), both(2, 2, 2, 5)),
         {"": RULES["trial-loss"]},
         notes=(
             "The thesis does not say how many evaluations its searches ran; full uses the "

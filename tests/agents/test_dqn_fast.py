@@ -212,3 +212,29 @@ def test_a_checkpoint_written_before_learning_starts_resumes_bit_for_bit(tmp_pat
     )
     for a, b in zip(straight.params, resumed.params, strict=True):
         assert torch.equal(a, b)
+
+
+def test_a_checkpoint_holds_torchs_rmsprop_state_and_resumes_bit_for_bit(tmp_path, demo_file):
+    """A run that never touches its optimiser writes the optimiser's state in the layout of
+    torch's RMSprop itself (making torch's optimiser would cost a fresh worker ~1.5 s): the
+    same state_dict as the reference's real RMSprop after the same steps, and a run
+    resumed from it ends as the straight run does."""
+    demos = load_demonstrations(demo_file)
+    fast = DQNTrainer(ODD, ODD_ENV, [4, 5, 6], 3, demos)
+    reference = AutogradTrainer(ODD, ODD_ENV, [4, 5, 6], 3, demos)
+    fast.run(max_steps=70, checkpoint_dir=tmp_path)
+    reference.run(max_steps=70)
+    written = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["optimizer"]
+    torchs = reference.reference.state_dict()
+    assert written["param_groups"] == torchs["param_groups"]
+    assert written["state"].keys() == torchs["state"].keys()
+    for mine, theirs in zip(written["state"].values(), torchs["state"].values(), strict=True):
+        assert mine.keys() == theirs.keys()
+        assert all(torch.equal(mine[k], theirs[k]) for k in theirs)
+    resumed = DQNTrainer.load_checkpoint(tmp_path, demos=demos)
+    assert fast.run() and resumed.run()
+    pd.testing.assert_frame_equal(
+        curve_frame(fast.rows), curve_frame(resumed.rows), check_exact=True
+    )
+    for a, b in zip(fast.params, resumed.params, strict=True):
+        assert torch.equal(a, b)
