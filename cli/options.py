@@ -61,6 +61,10 @@ class _Typed(argparse.Action):
     default may come from the environment."""
 
     def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        if values == "":  # typed empty; an empty RAY_ADDRESS means unset, as Ray reads it
+            raise argparse.ArgumentError(
+                self, "'' is empty; allowed: HOST:PORT, ray://HOST:PORT, auto or local"
+            )
         setattr(namespace, self.dest, values)
         setattr(namespace, f"{self.dest}_typed", True)
 

@@ -50,7 +50,7 @@ def add_parser(sub: Any) -> None:
         "--scale",
         choices=SCALES,
         help="full: the thesis's budget; reduced: at most about 2 hours on 2 cores "
-        "(default); smoke: a few episodes, to try the pipeline (under 40 s)",
+        "(default); smoke: a few episodes, to try the pipeline (20-35 s)",
     )
     p.add_argument(
         "--out",
@@ -129,7 +129,7 @@ def listing() -> str:
         "these beside the thesis's numbers. Scales: full = the thesis's budget; reduced = "
         "the most that fits in about 2 hours on 2 cores (the default; more seeds than full "
         "where full is short); smoke = a few episodes, to try the pipeline: under 20 s on a "
-        "running Ray of an idle machine, under 40 s from a new shell, which starts one. The "
+        "running Ray of an idle machine, 20-35 s from a new shell, which starts one. The "
         "times below are estimates for a 2-core Intel Xeon. On an AMD EPYC, batching seeds "
         "gains less (BENCHMARKS.md): Tables 5.4 and A.3, 8 seeds per process, took 2.3 and 2 "
         "times their estimates there, partly beside other work.",

@@ -409,8 +409,43 @@ def check_tracking_uri(uri: str, what: str) -> None:
         raise StudyError(f"{what}: {exc}") from None
 
 
+#: HTTP/2's client connection preface and an empty SETTINGS frame. A Ray cluster's GCS
+#: (and a Ray Client server, ``ray://``) speaks gRPC, over HTTP/2, and answers it with a
+#: SETTINGS frame of its own.
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+_H2_SETTINGS = 4  # the frame type, the fourth byte of a frame's 9-byte header
+
+
+def probe_grpc(host: str, port: int, what: str) -> None:
+    """Connect to ``host:port`` and check that it answers as a gRPC server does.
+
+    ``ray.init`` pointed at a port that accepts connections but is no Ray cluster (the
+    dashboard's HTTP port 8265 is the likely mistake) retries for minutes; this fails in
+    seconds, naming the port.
+    """
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S) as sock:
+            sock.sendall(_H2_PREFACE)
+            head = b""
+            while len(head) < 9 and (chunk := sock.recv(9 - len(head))):
+                head += chunk
+    except TimeoutError:
+        head = None
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise StudyError(f"{what} {host}:{port} cannot be reached: {reason}") from None
+    if head is None or len(head) < 9 or head[3] != _H2_SETTINGS:
+        answer = "does not answer" if head is None else "answers, but not as Ray does (gRPC)"
+        raise StudyError(
+            f"{what} {host}:{port} {answer}; allowed: the address of a Ray cluster's head "
+            "(`ray start --head` prints it; port 6379 unless --port said otherwise), not "
+            "its dashboard's"
+        )
+
+
 def check_ray_address(address: str | None) -> None:
-    """Probe a ``HOST:PORT`` Ray address before anything starts (seconds, not minutes)."""
+    """Probe a ``HOST:PORT`` Ray address before anything starts (seconds, not minutes):
+    it must be reachable and answer as a Ray cluster does (:func:`probe_grpc`)."""
     if address in (None, "", "local", "auto"):
         return
     assert address is not None
@@ -419,7 +454,7 @@ def check_ray_address(address: str | None) -> None:
     host, _, port_text = target.rpartition(":")
     if not host or not port_text.isdigit():
         raise ValueError(f"{named} {address!r}: expected HOST:PORT, ray://HOST:PORT, auto or local")
-    probe_server(host, int(port_text), named)
+    probe_grpc(host, int(port_text), named)
 
 
 __all__ = [
@@ -434,6 +469,7 @@ __all__ = [
     "mask_url",
     "open_storage",
     "open_tracking",
+    "probe_grpc",
     "probe_server",
     "with_credentials",
 ]

@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import socket
 from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from typing import Any
@@ -56,7 +55,11 @@ def ensure_ray(address: str | None) -> bool:
 
 
 def probe_address(address: str | None) -> None:
-    """A cheap TCP check of a ``host:port`` Ray address (None, ``local``, ``auto``: none)."""
+    """A quick check of a ``host:port`` Ray address (None, ``local``, ``auto``: none): it
+    must be reachable and answer as a Ray cluster does (:func:`studies.stores.probe_grpc`),
+    so that a wrong address is a one-line error in seconds, not minutes of Ray's retries."""
+    from studies.stores import probe_grpc
+
     address = address or os.environ.get("RAY_ADDRESS") or None
     if address in (None, "local"):
         return
@@ -65,11 +68,7 @@ def probe_address(address: str | None) -> None:
     host, _, port = target.rpartition(":")
     if not host or not port.isdigit():
         return  # "auto" and other forms: let Ray resolve them
-    try:
-        with socket.create_connection((host, int(port)), timeout=3.0):
-            pass
-    except OSError as exc:
-        raise StudyError(f"cannot reach Ray at {address!r}: {exc.strerror or exc}") from None
+    probe_grpc(host, int(port), "Ray at")
 
 
 @dataclass(frozen=True, eq=False)

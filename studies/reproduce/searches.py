@@ -209,8 +209,10 @@ def search_runner(result_id: str) -> Runner:
             best, rows = column_rows(search.column, rule, trained)
             measured += rows
             notes.append(
-                f"{search.column}: trial {number} of {work.count('trials')} has the lowest "
-                f"study loss ({loss:.4g}); seed {best} of its retrained seeds is {rule.text}."
+                f"{search.column}: trial {number} has the lowest study loss ({loss:.4g}) of "
+                f"the search's {work.count('trials')} complete trials (numbered as Optuna "
+                f"numbers them, interrupted ones too); seed {best} of its retrained seeds is "
+                f"{rule.text}."
             )
         preamble = f"{table.caption}.\n\n" + hyperparameter_markdown(table, chosen, losses)
         budget = (

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import socket
+import threading
+from collections.abc import Iterator
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import pytest
@@ -101,6 +106,7 @@ def test_table_5_2_at_smoke_scale_has_the_thesis_column_of_the_data(
             "--ray-address 'not-an-address': expected HOST:PORT, ray://HOST:PORT, auto or local",
         ),
         (["reproduce", "4.4", "--ray-address", "127.0.0.1:1"], "cannot be reached"),
+        (["reproduce", "4.4", "--ray-address", ""], "argument --ray-address: '' is empty"),
         (["reproduce", "5.2", "--out", "a-file"], "a-file exists and is not a folder"),
         (["reproduce", "5.2", "--out", ""], "argument --out: '' is empty; allowed: a path"),
         # refused before the work (5.2 and 6.9 start no Ray: they would run to the end first)
@@ -128,4 +134,58 @@ def test_bad_input_is_one_line_and_writes_nothing(
     assert says in result.error_lines[0]
     assert "Traceback" not in result.err
     assert result.out == ""
+    assert tree_state(tmp_path) == before
+
+
+class _QuietHandler(SimpleHTTPRequestHandler):
+    def log_message(self, format: str, *args: object) -> None:
+        pass
+
+
+@contextlib.contextmanager
+def _server(kind: str) -> Iterator[int]:
+    """A local server on a free port that is no Ray: an HTTP one (as Ray's dashboard is),
+    or one that accepts connections and never answers."""
+    if kind == "http":
+        http = ThreadingHTTPServer(("127.0.0.1", 0), _QuietHandler)
+        thread = threading.Thread(target=http.serve_forever, daemon=True)
+        thread.start()
+        try:
+            yield http.server_address[1]
+        finally:
+            http.shutdown()
+            http.server_close()
+        return
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        yield listener.getsockname()[1]
+
+
+@pytest.mark.parametrize(
+    ("kind", "says"),
+    [("http", "answers, but not as Ray does (gRPC)"), ("silent", "does not answer")],
+)
+@pytest.mark.parametrize("command", ["reproduce", "sweep"])
+def test_an_address_that_is_no_ray_cluster_is_refused_in_seconds(
+    kind: str,
+    says: str,
+    command: str,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Ray would retry such an address for minutes (and a driver wrote its stores first)."""
+    monkeypatch.chdir(tmp_path)
+    spec = Path(__file__).parent / "specs" / "b-tpe-tiny.toml"
+    first = ["reproduce", "4.4"] if command == "reproduce" else ["sweep", str(spec)]
+    before = tree_state(tmp_path)
+    with _server(kind) as port:
+        result = run_main([*first, "--ray-address", f"127.0.0.1:{port}"], capsys)
+    assert result.code == 2, result.err
+    assert result.error_lines == [
+        f"lander {command}: error: --ray-address 127.0.0.1:{port} {says}; allowed: the "
+        "address of a Ray cluster's head (`ray start --head` prints it; port 6379 unless "
+        "--port said otherwise), not its dashboard's"
+    ]
     assert tree_state(tmp_path) == before
