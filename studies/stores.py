@@ -424,18 +424,22 @@ def probe_grpc(host: str, port: int, what: str) -> None:
     seconds, naming the port.
     """
     try:
-        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S) as sock:
-            sock.sendall(_H2_PREFACE)
-            head = b""
-            while len(head) < 9 and (chunk := sock.recv(9 - len(head))):
-                head += chunk
-    except TimeoutError:
-        head = None
+        sock = socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S)
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__
         raise StudyError(f"{what} {host}:{port} cannot be reached: {reason}") from None
-    if head is None or len(head) < 9 or head[3] != _H2_SETTINGS:
-        answer = "does not answer" if head is None else "answers, but not as Ray does (gRPC)"
+    head, silent = b"", False
+    with sock:
+        try:
+            sock.sendall(_H2_PREFACE)
+            while len(head) < 9 and (chunk := sock.recv(9 - len(head))):
+                head += chunk
+        except TimeoutError:
+            silent = True
+        except OSError:  # reset: whatever it is, it is not a gRPC server
+            pass
+    if silent or len(head) < 9 or head[3] != _H2_SETTINGS:
+        answer = "does not answer" if silent else "answers, but not as Ray does (gRPC)"
         raise StudyError(
             f"{what} {host}:{port} {answer}; allowed: the address of a Ray cluster's head "
             "(`ray start --head` prints it; port 6379 unless --port said otherwise), not "
