@@ -1,10 +1,11 @@
 """The engine: one driver runs one study kind to its end (see :mod:`studies.kind`).
 
 Everything that can fail is opened before any work starts: the kind's own checks, the
-Ray address (a TCP probe), the Optuna storage, the tracking store, then the kind's stored
-state (a changed spec or a study another driver holds is refused here) and its
-experiment. :meth:`Engine.run` takes the study's lease (for a kind with an Optuna study),
-lets the kind recover what a killed driver left, and starts Ray only when there is work.
+Ray address (a probe: reachable, and answering as a Ray head), the Optuna storage, the
+tracking store, then the kind's stored state (a changed spec or a study another driver
+holds is refused here) and its experiment. :meth:`Engine.run` takes the study's lease
+(for a kind with an Optuna study), lets the kind recover what a killed driver left, and
+starts Ray only when there is work.
 The loop then keeps launching the units the kind hands out, hands each report of a
 streaming unit to the kind (cancelling the unit when the kind says so) and each ended
 unit to the kind, and reports progress. Ctrl-C, SIGTERM and SIGHUP stop it the same way:
@@ -63,7 +64,7 @@ class Engine:
         self.kind = kind
         self.ray_address = options.ray_address
         kind.check()
-        probe_address(self.ray_address)  # a cheap TCP check; Ray starts only when there is work
+        probe_address(self.ray_address)  # seconds; Ray itself starts only when there is work
         storage_url = None
         storage = None
         if kind.uses_storage:

@@ -24,8 +24,9 @@ from studies.kind import Unit
 def ensure_ray(address: str | None) -> bool:
     """Start a local Ray, or join ``address`` (or RAY_ADDRESS); reuse one already running.
 
-    A ``host:port`` address is probed with a plain TCP connect first, so that an
-    unreachable cluster is a one-line error in seconds rather than a minute of retries.
+    A ``host:port`` address is probed first (:func:`probe_address`), so that an
+    unreachable cluster, or a port that is no Ray head, is a one-line error in seconds
+    rather than minutes of retries.
     Returns whether this call connected (False: a Ray was already initialised).
     """
     import ray
