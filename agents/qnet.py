@@ -137,6 +137,10 @@ class FlatRMSprop:
                 self._expose_state(self._steps, self._square_views)
         return self._optimizer
 
+    def _hyperparameters(self) -> dict[str, Any]:
+        """The param group the next step uses: torch's once its optimiser is made."""
+        return self._group if self._optimizer is None else self._optimizer.param_groups[0]
+
     def state_dict(self) -> dict[str, Any]:
         """torch's ``RMSprop.state_dict()`` of this optimiser, without making torch's
         optimiser if it was not made yet."""
@@ -156,7 +160,7 @@ class FlatRMSprop:
         self.optimizer.load_state_dict(saved)
 
     def step(self) -> None:
-        group = self._group if self._optimizer is None else self._optimizer.param_groups[0]
+        group = self._hyperparameters()
         lr, alpha, eps = group["lr"], group["alpha"], group["eps"]
         if self._square_avg is None or self._steps is None:
             self._square_avg, self._steps = self._adopt_state()
@@ -170,7 +174,7 @@ class FlatRMSprop:
         """The state in flat buffers: a copy of what torch's optimiser holds (after a
         load), or zeros, as torch's first step creates them; the optimiser, once made,
         then holds views of them."""
-        group = self._group if self._optimizer is None else self._optimizer.param_groups[0]
+        group = self._hyperparameters()
         if any(group[k] for k in ("momentum", "centered", "weight_decay", "maximize")):
             raise ValueError("FlatRMSprop has no momentum, centring or weight decay")
         steps = torch.zeros(len(self.params))  # on the host, as torch keeps them

@@ -144,14 +144,18 @@ def _sqlite_path(url: str) -> Path | None:
     return None
 
 
-def probe_server(host: str, port: int, what: str) -> None:
-    """A plain TCP connect with a timeout, so that a dead server fails in seconds."""
+def _connect(host: str, port: int, what: str) -> socket.socket:
+    """A TCP connection with a timeout, so that a dead server fails in seconds."""
     try:
-        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
-            pass
+        return socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S)
     except OSError as exc:
         reason = exc.strerror or type(exc).__name__
         raise StudyError(f"{what} {host}:{port} cannot be reached: {reason}") from None
+
+
+def probe_server(host: str, port: int, what: str) -> None:
+    """A plain TCP connect with a timeout, so that a dead server fails in seconds."""
+    _connect(host, port, what).close()
 
 
 def _probe_url(url: str, what: str, default_port: int) -> None:
@@ -423,13 +427,8 @@ def probe_grpc(host: str, port: int, what: str) -> None:
     dashboard's HTTP port 8265 is the likely mistake) retries for minutes; this fails in
     seconds, naming the port.
     """
-    try:
-        sock = socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S)
-    except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
-        raise StudyError(f"{what} {host}:{port} cannot be reached: {reason}") from None
     head, silent = b"", False
-    with sock:
+    with _connect(host, port, what) as sock:
         try:
             sock.sendall(_H2_PREFACE)
             while len(head) < 9 and (chunk := sock.recv(9 - len(head))):
@@ -447,6 +446,13 @@ def probe_grpc(host: str, port: int, what: str) -> None:
         )
 
 
+def ray_host_port(address: str) -> tuple[str, int] | None:
+    """The host and port of a ``HOST:PORT`` or ``SCHEME://HOST:PORT`` Ray address (None:
+    another form, such as ``auto``)."""
+    host, _, port = address.split("://", 1)[-1].rpartition(":")
+    return (host, int(port)) if host and port.isdigit() else None
+
+
 def check_ray_address(address: str | None) -> None:
     """Probe a ``HOST:PORT`` Ray address before anything starts (seconds, not minutes):
     it must be reachable and answer as a Ray cluster does (:func:`probe_grpc`)."""
@@ -454,11 +460,10 @@ def check_ray_address(address: str | None) -> None:
         return
     assert address is not None
     named = "RAY_ADDRESS" if address == os.environ.get("RAY_ADDRESS") else "--ray-address"
-    target = address.split("://", 1)[-1]
-    host, _, port_text = target.rpartition(":")
-    if not host or not port_text.isdigit():
+    where = ray_host_port(address)
+    if where is None:
         raise ValueError(f"{named} {address!r}: expected HOST:PORT, ray://HOST:PORT, auto or local")
-    probe_grpc(host, int(port_text), named)
+    probe_grpc(*where, named)
 
 
 __all__ = [
@@ -475,5 +480,6 @@ __all__ = [
     "open_tracking",
     "probe_grpc",
     "probe_server",
+    "ray_host_port",
     "with_credentials",
 ]

@@ -59,17 +59,15 @@ def probe_address(address: str | None) -> None:
     """A quick check of a ``host:port`` Ray address (None, ``local``, ``auto``: none): it
     must be reachable and answer as a Ray cluster does (:func:`studies.stores.probe_grpc`),
     so that a wrong address is a one-line error in seconds, not minutes of Ray's retries."""
-    from studies.stores import probe_grpc
+    from studies.stores import probe_grpc, ray_host_port
 
     address = address or os.environ.get("RAY_ADDRESS") or None
     if address in (None, "local"):
         return
     assert address is not None
-    target = address.split("://", 1)[-1]
-    host, _, port = target.rpartition(":")
-    if not host or not port.isdigit():
-        return  # "auto" and other forms: let Ray resolve them
-    probe_grpc(host, int(port), "Ray at")
+    where = ray_host_port(address)
+    if where is not None:  # "auto" and other forms: let Ray resolve them
+        probe_grpc(*where, "Ray at")
 
 
 @dataclass(frozen=True, eq=False)

@@ -150,19 +150,17 @@ def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
     spec = parse_spec(
         study_spec(setup, context.scale, demos), f"lander reproduce {setup.result_id}"
     )
+    uri = default_tracking_uri(root)
     options = SweepOptions(
-        storage=default_storage(root),
-        tracking_uri=default_tracking_uri(root),
-        ray_address=context.ray_address,
-        root=root,
+        storage=default_storage(root), tracking_uri=uri, ray_address=context.ray_address, root=root
     )
     driver = StudyDriver(spec, options)
     if not driver.trials.nothing_to_run():
         driver.run(context.staged(f"Table {setup.result_id}"))
-    by_value = read_trials(default_tracking_uri(root), spec.name, setup.key)
+    by_value = read_trials(uri, spec.name, setup.key)
     missing = [c for c, v in setup.columns.items() if str(v) not in by_value]
     if missing:
-        reasons = _fail_reasons(default_tracking_uri(root), spec.name)
+        reasons = _fail_reasons(uri, spec.name)
         why = f": {reasons[0]}" if reasons else "; rerun the same command to resume"
         raise RuntimeError(f"study {spec.name!r}: no finished trial for {missing}{why}")
     phase = f"Table {setup.result_id}: tests flown again from stored networks"
@@ -170,7 +168,6 @@ def train_columns(context: RunContext, setup: TableSetup) -> dict[str, Trained]:
     def report(done: int, total: int) -> None:
         context.report(phase, done, total, "seed")
 
-    uri = default_tracking_uri(root)
     return {
         column: retest(uri, spec, {setup.key: value}, by_value[str(value)], setup.metrics, report)
         for column, value in setup.columns.items()
