@@ -1,4 +1,10 @@
-"""Helpers shared by the benchmark scripts: repeats, medians, JSON output."""
+"""Helpers shared by the benchmark scripts: repeats, medians, JSON output.
+
+Importing it puts the benchmark at the arithmetic level it asks for (:mod:`lander.numerics`:
+portable unless ``LANDER_NUMERICS=native``). A script loads numpy before this module, too
+early for the level's variables, so the first import starts the script again with them set
+(once); ``machine()`` records the level in force.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +15,15 @@ import platform
 import shutil
 import statistics
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+with warnings.catch_warnings():  # numpy came first: said here by starting again instead
+    warnings.simplefilter("ignore", RuntimeWarning)
+    from lander import numerics
+numerics.reexec_at_level()
 
 
 def parser(description: str) -> argparse.ArgumentParser:
@@ -43,10 +55,16 @@ def median_learn_rate(model: Any, steps: int, repeats: int) -> float:
 
 
 def machine() -> dict[str, Any]:
+    """The host and the arithmetic in force (level, CPU, kernels, library versions)."""
+    level = numerics.in_force(load_torch=True)
     return {
         "python": platform.python_version(),
         "cpu_count": os.cpu_count(),
         "processor": platform.processor() or platform.machine(),
+        "cpu": level.cpu,
+        "numerics": level.mode,
+        "simd": level.simd(),
+        "libraries": level.libraries(),
     }
 
 

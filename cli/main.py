@@ -13,12 +13,12 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-import agents  # noqa: F401  (first: sets MKL's reproducibility mode before any arithmetic)
 from cli import (
     changed_env,
     dashboard,
     demos,
     export,
+    numerics,
     pareto,
     report,
     reproduce,
@@ -28,6 +28,7 @@ from cli import (
     ui,
     validate,
 )
+from lander import numerics as arithmetic
 from studies.errors import StudyError
 from studies.stores import quiet_artifact_downloads
 
@@ -44,6 +45,7 @@ COMMANDS = (
     pareto,
     reproduce,
     validate,
+    numerics,
 )
 """The subcommand modules, in the order ``lander --help`` lists them; each has
 ``add_parser(sub)`` (``sweep`` adds ``sweep`` and ``quickstart``)."""
@@ -133,6 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_command(argv)
     _quiet_library_logs()
     try:
+        arithmetic.check()
         return int(args.func(args))
     except USER_ERRORS as exc:
         print(f"lander {args.command}: error: {_one_line(exc)}", file=sys.stderr)

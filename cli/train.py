@@ -48,6 +48,7 @@ from cli.args import (
     output_dir,
     positive_int,
 )
+from lander import numerics
 from lander.config import SCENARIOS, EnvConfig, make_config
 from lander.demo_file import DemoFileError, load_for
 from lander.stats import terminal_table_markdown
@@ -305,6 +306,9 @@ def _write_run_json(
         "episodes": args.episodes,
         "demos": None if args.demos is None else str(args.demos),
         "device": args.device,
+        # The arithmetic that made the numbers (level, CPU, kernels, library versions):
+        # on the CPU, the same config and seeds give the same numbers at the same level.
+        "numerics": numerics.in_force(load_torch=True).to_dict(),
     }
     (out / "run.json").write_text(json.dumps(data, indent=2))
 

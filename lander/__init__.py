@@ -1,8 +1,14 @@
 """The Mars powered-descent environment (thesis chapter 4) and its guidance.
 
 Importing the package registers ``lander/PoweredDescent-v0`` (discrete thrust) and
-``lander/PoweredDescentContinuous-v0`` with Gymnasium.
+``lander/PoweredDescentContinuous-v0`` with Gymnasium, after setting the arithmetic level of
+this process and its children (:mod:`lander.numerics`: portable by default, before anything
+here loads numpy).
 """
+
+from lander import numerics
+
+numerics.apply()
 
 from gymnasium.envs.registration import register, registry
 

@@ -25,6 +25,7 @@ from mlflow.entities import Metric, Param
 from mlflow.tracking import MlflowClient
 
 from agents.registry import Checkpoints, TrainOutput, kind_of
+from lander import numerics
 from lander.config import EnvConfig
 from lander.demo_file import load_demonstrations
 from lander.vocabulary import (
@@ -209,6 +210,7 @@ def _seed_run(client: MlflowClient, task: SeedTask, seed: int, started: int) -> 
         run_name=f"trial-{task.trial}-seed-{seed}",
         start_time=started,  # the seeds train together: the batch's training time
         tags={
+            **numerics.in_force().tags(),
             TAG_PARENT: task.parent_run_id,
             TAG_STUDY: task.study,
             TAG_TRIAL: str(task.trial),

@@ -1,3 +1,10 @@
+"""The suite's shared fixtures. Importing :mod:`lander` first puts the test processes, and
+every process they start, at the arithmetic level ``lander`` computes at
+(:mod:`lander.numerics`: portable unless ``LANDER_NUMERICS=native``), before any test
+module loads numpy: the regression fixtures hold that level's numbers.
+"""
+
+import lander  # noqa: F401, I001  (first, before anything loads numpy)
 import os
 from pathlib import Path
 from typing import Any

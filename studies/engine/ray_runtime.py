@@ -17,6 +17,7 @@ from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from typing import Any
 
+from lander import numerics
 from studies.errors import StudyError
 from studies.kind import Unit
 
@@ -27,6 +28,9 @@ def ensure_ray(address: str | None) -> bool:
     A ``host:port`` address is probed first (:func:`probe_address`), so that an
     unreachable cluster, or a port that is no Ray head, is a one-line error in seconds
     rather than minutes of retries.
+    Its workers compute at this process's arithmetic level (:mod:`lander.numerics`): a
+    local Ray's inherit the variables, a joined cluster's get them in the job's runtime
+    environment.
     Returns whether this call connected (False: a Ray was already initialised).
     """
     import ray
@@ -38,7 +42,9 @@ def ensure_ray(address: str | None) -> bool:
         kwargs: dict[str, Any] = {"address": "local", "_node_ip_address": "127.0.0.1"}
     else:
         probe_address(address)
-        kwargs = {"address": address}
+        # A cluster started elsewhere: its workers get this process's arithmetic level
+        # from the job's runtime environment (a local Ray's inherit it).
+        kwargs = {"address": address, "runtime_env": {"env_vars": numerics.ray_env_vars()}}
     try:
         context = ray.init(
             include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING, **kwargs

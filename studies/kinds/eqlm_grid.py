@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from lander import numerics
 from lander.vocabulary import (
     RUN_CELL,
     RUN_INIT,
@@ -163,6 +164,7 @@ class GridKind(UnitKind):
                     self.experiment.id,
                     run_name=f"init-{p}-{i}",
                     tags={
+                        **numerics.in_force().tags(),
                         TAG_KIND: RUN_INIT,
                         TAG_PRETRAIN: str(p),
                         TAG_INIT: str(i),

@@ -20,6 +20,7 @@ from typing import Any
 from mlflow.entities import Metric
 from mlflow.tracking import MlflowClient
 
+from lander import numerics
 from lander.vocabulary import (
     EPISODE_RETURN,
     PRETRAINED_FILE,
@@ -76,7 +77,11 @@ def pretrain_task(
         run = client.create_run(
             experiment_id,
             run_name=f"pretrain-{run_index}",
-            tags={TAG_KIND: RUN_PRETRAIN, TAG_PRETRAIN: str(run_index)},
+            tags={
+                **numerics.in_force().tags(),
+                TAG_KIND: RUN_PRETRAIN,
+                TAG_PRETRAIN: str(run_index),
+            },
         )
         curve = result.episodes[result.episodes.seed == run_index]
         ts = int(time.time() * 1000)
@@ -206,6 +211,7 @@ def cells_task(
             experiment_id,
             run_name=f"cell-{pretrain}-{init}-{seed}",
             tags={
+                **numerics.in_force().tags(),
                 TAG_KIND: RUN_CELL,
                 TAG_PRETRAIN: str(pretrain),
                 TAG_INIT: str(init),

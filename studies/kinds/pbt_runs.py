@@ -23,6 +23,7 @@ from typing import Any
 
 from mlflow.entities import Metric, Param
 
+from lander import numerics
 from lander.vocabulary import (
     LINEAGE_FILE,
     LOSS,
@@ -122,6 +123,7 @@ def _open(client: Any, experiment_id: str, spec: StudySpec, member: int) -> str:
         experiment_id,
         run_name=f"member-{member}",
         tags={
+            **numerics.in_force().tags(),
             TAG_STUDY: spec.name,
             TAG_TRIAL: str(member),
             TAG_KIND: RUN_TRIAL,

@@ -16,6 +16,7 @@ from typing import Any
 from mlflow.entities import Metric, Param
 from optuna.trial import FrozenTrial, TrialState
 
+from lander import numerics
 from lander.vocabulary import (
     LOSS,
     PARAM_PREFIX,
@@ -54,6 +55,7 @@ def open_trial_run(
         experiment_id,
         run_name=f"trial-{number}",
         tags={
+            **numerics.in_force().tags(),
             TAG_STUDY: spec.name,
             TAG_TRIAL: str(number),
             TAG_KIND: RUN_TRIAL,

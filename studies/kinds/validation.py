@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 from mlflow.entities import Metric, Param
 
+from lander import numerics
 from lander.vocabulary import (
     LOSS,
     PARAM_PREFIX,
@@ -195,6 +196,7 @@ class ValidationKind(UnitKind):
             self.experiment.id,
             run_name=f"validation-trial-{w.number}-seeds-{seeds_text(plan.seeds)}",
             tags={
+                **numerics.in_force().tags(),
                 TAG_STUDY: plan.study,
                 TAG_TRIAL: str(w.number),
                 TAG_KIND: RUN_VALIDATION,
@@ -358,6 +360,7 @@ class ValidationKind(UnitKind):
                     self.experiment.id,
                     run_name=f"validation-top{plan.top_k}-seeds-{seeds_text(plan.seeds)}",
                     tags={
+                        **numerics.in_force().tags(),
                         TAG_STUDY: plan.study,
                         TAG_KIND: RUN_VALIDATION_SUMMARY,
                         TAG_VALIDATION: plan.key,

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from lander import numerics
 from lander.vocabulary import TAG_KIND, TEST_FILE, derive_seed
 from studies.changed_env import ChangedEnvKind
 from studies.eqlm_grid import GridSpec
@@ -196,7 +197,9 @@ class _StoredFlights:
     def _record(self, key: str, frame: pd.DataFrame) -> None:
         client = self.ctx.client
         run = client.create_run(
-            self.experiment_id, run_name=key, tags={TAG_KIND: RUN_REPRODUCE, TAG_FLIGHT: key}
+            self.experiment_id,
+            run_name=key,
+            tags={**numerics.in_force().tags(), TAG_KIND: RUN_REPRODUCE, TAG_FLIGHT: key},
         )
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / TEST_FILE

@@ -21,8 +21,8 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from lander.numerics import cpu_id
 from studies.reproduce.catalogue import CATALOGUE
-from studies.reproduce.provenance import cpu_model
 from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.table import Claim, FigureComparison, Measured, format_value
 from studies.reproduce.thesis import thesis_data
@@ -69,13 +69,7 @@ def rmsprop_method(lr: float) -> str:
 
 
 def _host() -> str:
-    with contextlib.suppress(OSError):
-        model = cpu_model(Path("/proc/cpuinfo").read_text())
-        if model:
-            return model
-    import platform
-
-    return platform.processor() or platform.machine() or "unknown CPU"
+    return cpu_id().name
 
 
 @contextlib.contextmanager

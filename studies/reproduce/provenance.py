@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 import platform
 import subprocess
 from pathlib import Path
+
+from lander.numerics import cpu_id
 
 CHECKOUT = Path(__file__).resolve().parents[2]
 """The folder the project runs from (a git checkout, or an installed copy)."""
@@ -34,23 +35,12 @@ def git_commit(folder: Path = CHECKOUT) -> str:
     return commit if clean.returncode == 0 else f"{commit} (uncommitted changes)"
 
 
-def cpu_model(cpuinfo: str) -> str | None:
-    """The ``model name`` of a ``/proc/cpuinfo`` text, or None when it has none."""
-    for line in cpuinfo.splitlines():
-        key, _, value = line.partition(":")
-        if key.strip() == "model name" and value.strip():
-            return " ".join(value.split())
-    return None
-
-
 def machine_description() -> str:
-    """``CPU model, N cores, OS, Python x.y.z`` of this host."""
-    model = None
-    with contextlib.suppress(OSError):
-        model = cpu_model(Path("/proc/cpuinfo").read_text())
-    model = model or platform.processor() or platform.machine() or "unknown CPU"
+    """``CPU (vendor family F model M stepping S), N cores, OS, Python x.y.z`` of this
+    host: the CPU as precisely as its arithmetic needs (two CPUs of one name can differ)."""
+    model = str(cpu_id())
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return f"{model}, {cores} cores, {platform.system()}, Python {platform.python_version()}"
 
 
-__all__ = ["CHECKOUT", "cpu_model", "git_commit", "machine_description"]
+__all__ = ["CHECKOUT", "git_commit", "machine_description"]

@@ -58,6 +58,10 @@ class Provenance:
     """What ran, e.g. ``33 initial conditions`` or ``8 seeds x 4000 episodes``."""
     wall_time_s: float
     machine: str
+    """The CPU (vendor, family, model, stepping), cores, OS and Python."""
+    numerics: str = ""
+    """The arithmetic in force (:meth:`lander.numerics.Numerics.describe`): the level, the
+    kernels of numpy, torch, MKL and OpenBLAS, and their versions."""
     continued: bool = False
     """The command found work stored by earlier commands, which it read back or went on
     from (so its wall time is not the whole work's)."""
@@ -247,6 +251,7 @@ def _provenance_lines(p: Provenance) -> list[str]:
             else ""
         ),
         f"- machine: {p.machine}",
+        *([f"- numerics: {p.numerics}"] if p.numerics else []),
     ]
 
 

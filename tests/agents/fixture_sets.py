@@ -1,6 +1,6 @@
-"""Fixtures that hold one set of the old code's numbers per CPU it ran on: a run must match
-one set bit for bit (rounding differs between CPUs, and training soon turns that into other
-actions)."""
+"""The regression fixtures' one set of numbers, made at the portable arithmetic level
+(lander.numerics), which every x86-64 CPU with AVX2 computes alike: a run must match it bit
+for bit."""
 
 from __future__ import annotations
 
@@ -25,10 +25,3 @@ def rows_mismatch(trainer: DQNTrainer, rows: list[Any]) -> str | None:
     except AssertionError as exc:
         return f"episode rows: {exc}"
     return None
-
-
-def assert_one_matches(tried: dict[str, str | None], at_least: int = 1) -> None:
-    """At least ``at_least`` sets were tried (set -> why it does not match, None: it does)
-    and one of them matches."""
-    assert len(tried) >= at_least, f"{len(tried)} sets tried, fewer than {at_least}"
-    assert None in tried.values(), "\n".join(f"{k}: {v}" for k, v in tried.items())

@@ -3,8 +3,9 @@ resumes to the numbers that version produced without the interruption.
 
 The fixture (tests/data/dqn_checkpoint_v1) was made at commit 866fcf4 by its
 ``make_fixture.py``: a run interrupted after 137 steps, and the same run uninterrupted.
-Rounding differs between CPUs, so on another CPU the old code's own resumption of that
-checkpoint was recorded (``expected.CPU.pt``); a run must match one file bit for bit.
+The checkpoint was written at an AVX-512 CPU's native level; ``expected.pt`` is the old
+code's own resumption of it at the portable level (``lander.numerics``), which a run must
+match bit for bit.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import torch
 
 from agents.dqn import CHECKPOINT_FIELDS, DQNTrainer
 
-from .fixture_sets import assert_one_matches, rows_mismatch
+from .fixture_sets import rows_mismatch
 
 FIXTURE = Path(__file__).parents[1] / "data" / "dqn_checkpoint_v1"
 
@@ -39,9 +40,8 @@ def test_an_old_checkpoint_resumes_to_the_old_numbers(tmp_path):
     assert trainer.global_step == 137 and trainer.seeds == [1, 2]
     assert trainer.config.hidden == (8, 6) and trainer.env_config.tmax_xy_n == 7000.0
     assert trainer.run()
-    files = sorted(FIXTURE.glob("expected*.pt"))
-    tried = {f.name: _mismatch(trainer, torch.load(f, weights_only=True)) for f in files}
-    assert_one_matches(tried, at_least=2)
+    expected = torch.load(FIXTURE / "expected.pt", weights_only=True)
+    assert (why := _mismatch(trainer, expected)) is None, why
 
 
 def test_a_checkpoint_is_written_in_the_old_layout(tmp_path):

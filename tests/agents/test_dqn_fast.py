@@ -2,9 +2,10 @@
 
 The fixture (tests/data/dqn_regression_v1) was made at commit 3578ef2 by its
 ``make_fixture.py``, before the step was made faster: episode rows and hashes of the final
-networks and optimiser state for several cases, and a checkpoint that code wrote. Rounding
-differs between CPUs, so it holds one set of numbers per CPU the old code ran on
-(``expected*.json``); a run must match one of them bit for bit.
+networks and optimiser state for several cases, and a checkpoint that code wrote. Its one
+set of numbers (``expected.json``) is the old code's at the portable arithmetic level
+(``lander.numerics``), which the suite runs at on any x86-64 CPU with AVX2: a run must
+match it bit for bit.
 """
 
 from __future__ import annotations
@@ -26,12 +27,12 @@ from agents.replay import Batch
 from lander.config import make_config
 from lander.demo_file import load_demonstrations
 
-from .fixture_sets import assert_one_matches, rows_mismatch
+from .fixture_sets import rows_mismatch
 from .test_dqn import ENV, SMALL
 
 FIXTURE = Path(__file__).parents[1] / "data" / "dqn_regression_v1"
-#: One set of the old code's numbers per CPU it ran on.
-EXPECTED = {p.name: json.loads(p.read_text()) for p in sorted(FIXTURE.glob("expected*.json"))}
+#: The old code's numbers at the portable level.
+EXPECTED = json.loads((FIXTURE / "expected.json").read_text())
 
 
 def _maker() -> ModuleType:
@@ -55,15 +56,9 @@ def _mismatch(trainer: DQNTrainer, want: dict) -> str | None:
     return f"differs in {differ}" if differ else None
 
 
-def assert_same_as_fixture(trainer: DQNTrainer, *names: str) -> None:
-    """The run matches the old code's ``names`` case in one of the CPUs' sets."""
-    tried = {
-        f"{file}[{name}]": _mismatch(trainer, numbers[name])
-        for file, numbers in EXPECTED.items()
-        for name in names
-        if name in numbers
-    }
-    assert_one_matches(tried)
+def assert_same_as_fixture(trainer: DQNTrainer, name: str) -> None:
+    """The run matches the old code's ``name`` case bit for bit."""
+    assert (why := _mismatch(trainer, EXPECTED[name])) is None, f"{name}: {why}"
 
 
 @pytest.mark.parametrize("name", list(MAKER.CASES))
@@ -78,9 +73,9 @@ def test_a_checkpoint_of_the_code_before_resumes_to_its_numbers(tmp_path):
     trainer = DQNTrainer.load_checkpoint(tmp_path)
     assert trainer.global_step == MAKER.STOP_AT
     assert trainer.run()
-    # On the CPU that wrote the checkpoint its resumption is the straight run ("mid");
-    # elsewhere the old code's own resumption of it was recorded ("mid-resumed").
-    assert_same_as_fixture(trainer, "mid", "mid-resumed")
+    # The checkpoint was written at another CPU's native level, so its resumption is not
+    # the straight run ("mid") but the old code's own resumption of it ("mid-resumed").
+    assert_same_as_fixture(trainer, "mid-resumed")
 
 
 # ------------------------------------------------------------------ the reference update

@@ -16,6 +16,7 @@ from mlflow.tracking import MlflowClient
 from optuna.trial import TrialState
 
 from cli.main import main
+from lander import numerics
 from studies.engine import StudyDriver, SweepOptions, open_storage, run_sweep
 from studies.errors import StudyError
 from studies.kind import Progress
@@ -84,6 +85,12 @@ def test_tpe_sweep_end_to_end(tmp_path):
         children = _children(client, summary.experiment_id, parent.info.run_id)
         assert sorted(c.data.tags["lander.seed"] for c in children) == ["0", "1"]
         for child in children:
+            # The worker's own arithmetic, read in the worker: the level of this process,
+            # whose variables a local Ray's workers inherit.
+            here = numerics.in_force(load_torch=True)
+            assert child.data.tags["lander.numerics"] == here.mode
+            assert child.data.tags["lander.simd"] == here.simd()
+            assert child.data.tags["lander.cpu"] == here.cpu
             history = client.get_metric_history(child.info.run_id, "episode_return")
             assert [m.step for m in history] == [1, 2, 3]
             td = client.get_metric_history(child.info.run_id, "episode_mean_td_loss")

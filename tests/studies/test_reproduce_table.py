@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from studies.reproduce.provenance import cpu_model, git_commit
+from lander.numerics import cpu_id
+from studies.reproduce.provenance import git_commit
 from studies.reproduce.table import (
     Measured,
     Provenance,
@@ -163,10 +164,16 @@ Provenance:
     assert comparison_markdown(table, ours, PROVENANCE) == expected
 
 
-def test_the_cpu_model_is_read_from_cpuinfo() -> None:
-    text = "processor\t: 0\nvendor_id\t: X\nmodel name\t: Intel(R)  Core(TM) i7-4790 CPU\n"
-    assert cpu_model(text) == "Intel(R) Core(TM) i7-4790 CPU"
-    assert cpu_model("processor\t: 0\n") is None
+def test_the_cpu_is_identified_from_cpuinfo() -> None:
+    text = (
+        "processor\t: 0\nvendor_id\t: GenuineIntel\ncpu family\t: 6\nmodel\t\t: 60\n"
+        "model name\t: Intel(R)  Core(TM) i7-4790 CPU\nstepping\t: 3\n\n"
+        "processor\t: 1\nvendor_id\t: Other\nmodel name\t: Another\n"
+    )
+    cpu = cpu_id(text)
+    assert (cpu.vendor, cpu.family, cpu.model, cpu.stepping) == ("GenuineIntel", "6", "60", "3")
+    assert str(cpu) == "Intel(R) Core(TM) i7-4790 CPU (GenuineIntel family 6 model 60 stepping 3)"
+    assert cpu_id("processor\t: 0\n").family == ""
 
 
 def test_outside_a_git_checkout_the_commit_is_unknown(tmp_path) -> None:

@@ -3,6 +3,7 @@
 tests/data/stored_v11/ holds a TPE study and an eqlm-grid, each stopped part-way by a
 SIGKILLed driver, as the version of issue #11 (commit 866fcf4) stored them, and
 ``expected.json``: what that version's stores held once the *old* code had finished them
+at the portable arithmetic level (``lander.numerics``), the level this suite runs at
 (README.md there says how every file was made). Each test copies one store, resumes it
 with today's ``lander sweep`` as a user types it, and reads every number back through
 Optuna's and MLflow's public APIs only, so that the engine may be rewritten freely as long
@@ -198,13 +199,6 @@ def expected() -> dict[str, Any]:
     return dict(json.loads((FIXTURE / "expected.json").read_text()))
 
 
-def finals(case: str) -> dict[str, Any]:
-    """File name -> the old code's finished ``case`` store: one per CPU it ran on, since
-    training rounds otherwise on another CPU (``expected.json``: an AVX-512 Intel Xeon)."""
-    files = sorted(FIXTURE.glob("expected*.json"))
-    return {f.name: json.loads(f.read_text())[case]["final"] for f in files}
-
-
 # --------------------------------------------------------------------------- tests
 
 
@@ -223,13 +217,8 @@ def test_a_stored_tpe_study_resumes_to_the_old_versions_numbers(tmp_path, expect
     fingerprint = got["study"].pop("lander_fingerprint")
     stored = want["final"]["study"]["lander_fingerprint"]
     assert {k: fingerprint.get(k) for k in stored} == stored
-    sets = finals("tpe")
-    matches = [
-        name
-        for name, final in sets.items()
-        if got == {**final, "study": {"seeds": final["study"]["seeds"]}}
-    ]
-    assert len(sets) >= 2 and matches, (got, sets)
+    final = want["final"]
+    assert got == {**final, "study": {"seeds": final["study"]["seeds"]}}
     assert_still_scheme_1(store, want["name"])
 
 
@@ -243,5 +232,5 @@ def test_a_stored_eqlm_grid_resumes_to_the_old_versions_numbers(tmp_path, expect
     lander(capsys, "sweep", str(FIXTURE / "grid.toml"), "--root", str(store))
 
     got = read_grid(store, want["name"])
-    assert [name for name, final in finals("grid").items() if got == final], got
+    assert got == want["final"]
     assert_still_scheme_1(store, want["name"])
