@@ -106,7 +106,7 @@ def _cpu_flags(cpuinfo: str) -> set[str] | None:
     return None
 
 
-def _unavailable() -> str | None:
+def unavailable() -> str | None:
     """Why this machine has no portable level (None: it has)."""
     arch = platform.machine().lower()
     if arch not in ("x86_64", "amd64"):
@@ -135,7 +135,7 @@ def apply(environ: MutableMapping[str, str] | None = None) -> Applied:
     elif mode == NATIVE:
         changed = [k for k, v in NATIVE_ENV.items() if env.setdefault(k, v) == v]
         applied = Applied(mode, set=tuple(changed), numpy_first=numpy_first)
-    elif (why := _unavailable()) is not None:
+    elif (why := unavailable()) is not None:
         applied = Applied(mode, unavailable=why, numpy_first=numpy_first)
     else:
         done: list[str] = []
@@ -313,11 +313,11 @@ def _version(package: str) -> str:
 
 def _numpy_simd() -> str:
     """The highest of numpy's dispatch targets on in this process (or its baseline)."""
-    from numpy._core import _multiarray_umath as umath  # type: ignore[attr-defined]
+    import numpy
 
-    features = umath.__cpu_features__
-    on = [name for name in umath.__cpu_dispatch__ if features.get(name)]
-    return on[-1] if on else "+".join(umath.__cpu_baseline__) or "baseline"
+    simd = numpy.show_config(mode="dicts").get("SIMD Extensions", {})
+    found = list(simd.get("found") or [])
+    return found[-1] if found else "+".join(simd.get("baseline") or []) or "baseline"
 
 
 def _torch_simd(load: bool) -> tuple[str, str]:
@@ -427,4 +427,5 @@ __all__ = [
     "in_force",
     "ray_env_vars",
     "reexec_at_level",
+    "unavailable",
 ]

@@ -66,6 +66,7 @@ def test_every_command_has_its_own_module():
         "cli.dashboard",
         "cli.demos",
         "cli.export",
+        "cli.numerics",
         "cli.pareto",
         "cli.report",
         "cli.reproduce",

@@ -30,7 +30,7 @@ CLEARED = (numerics.MODE_VAR, "NPY_ENABLE_CPU_FEATURES", "NPY_DISABLE_CPU_FEATUR
            "ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA")  # fmt: skip
 
 needs_portable = pytest.mark.skipif(
-    numerics._unavailable() is not None, reason=f"{numerics._unavailable()}"
+    numerics.unavailable() is not None, reason=f"{numerics.unavailable()}"
 )
 
 TRAIN = """
@@ -49,10 +49,9 @@ print(json.dumps({"fingerprint": maker.fingerprint(trainer), "numerics": level.t
 """
 
 ABOVE = """
-import os, json
-from numpy._core import _multiarray_umath as u
-on = [n for n in u.__cpu_dispatch__ if u.__cpu_features__.get(n)]
-print(json.dumps(on[on.index("X86_V3") + 1:] if "X86_V3" in on else []))
+import json, numpy
+found = numpy.show_config(mode="dicts")["SIMD Extensions"]["found"]
+print(json.dumps(found[found.index("X86_V3") + 1:] if "X86_V3" in found else []))
 """
 
 
@@ -186,10 +185,7 @@ def test_lander_numerics_shows_the_level_and_runs_a_command_at_it() -> None:
     assert lines["level"].strip() == "portable"
     assert lines["kernels"].strip().startswith("numpy X86_V3, torch AVX2, MKL AVX2")
     assert "family" in lines["cpu"]
-    script = (
-        "import numpy; from numpy._core import _multiarray_umath as u; "
-        "print(u.__cpu_features__['X86_V4'])"
-    )
+    script = "import numpy; print(numpy.show_config(mode='dicts')['SIMD Extensions']['found'])"
     ran = subprocess.run(
         [str(LANDER), "numerics", "--", sys.executable, "-c", script],
         env=clean_env(),
@@ -197,7 +193,7 @@ def test_lander_numerics_shows_the_level_and_runs_a_command_at_it() -> None:
         text=True,
         timeout=120,
     )
-    assert ran.returncode == 0 and ran.stdout.strip() == "False", ran.stderr
+    assert ran.returncode == 0 and ran.stdout.strip() == "['X86_V3']", ran.stderr
 
 
 def test_a_process_that_loaded_numpy_first_is_told_and_recorded_so() -> None:
@@ -210,7 +206,7 @@ def test_a_process_that_loaded_numpy_first_is_told_and_recorded_so() -> None:
         "print(json.dumps([[str(x.message) for x in w], numerics.in_force().to_dict()]))\n"
     )
     said, level = python(code, env=clean_env())
-    if numerics._unavailable() is not None or not native_dispatch_above_avx2():
+    if numerics.unavailable() is not None or not native_dispatch_above_avx2():
         assert said == []  # numpy's own level is X86_V3 here: nothing to say
         return
     assert len(said) == 1 and "numpy was loaded before lander" in said[0], said

@@ -26,7 +26,7 @@ CLEARED = (numerics.MODE_VAR, "NPY_ENABLE_CPU_FEATURES", "NPY_DISABLE_CPU_FEATUR
            "ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA", "RAY_ADDRESS")  # fmt: skip
 
 pytestmark = pytest.mark.skipif(
-    numerics._unavailable() is not None, reason=f"{numerics._unavailable()}"
+    numerics.unavailable() is not None, reason=f"{numerics.unavailable()}"
 )
 
 

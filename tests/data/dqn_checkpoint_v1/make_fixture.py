@@ -8,15 +8,21 @@ were declared once): ``python tests/data/dqn_checkpoint_v1/make_fixture.py``. It
   online and target networks), so a resumed run can be compared with numbers the old
   code produced.
 
-Those numbers hold on the CPU they were made on (an AVX-512 Intel Xeon): float rounding
-differs between CPUs, and a few episodes turn a last-bit difference into another action.
-``--another-cpu NAME``, run at the same commit on another CPU, writes ``expected.NAME.pt``:
-the committed ``checkpoint.pt`` resumed there by the old code. The test accepts any one
-of the ``expected*.pt`` files, bit for bit.
+The numbers are those of the portable arithmetic level (``lander.numerics``), which the
+suite runs at: in the old checkout, with today's ``lander`` (so that the old tree's
+packages are the ones imported), ``lander numerics -- env PYTHONPATH=. python
+tests/data/dqn_checkpoint_v1/make_fixture.py`` (it refuses otherwise). ``--expected-only``
+keeps the committed ``checkpoint.pt`` (written at an AVX-512 Xeon's own kernels) and
+writes ``expected.pt``: that checkpoint resumed by the old code. The committed
+``expected.pt`` was made so on an AVX2 AMD EPYC, whose own kernels are the portable
+level's (before the level existed: then named ``expected.avx2-amd-epyc.pt``).
+The code of 866fcf4 run at the portable level on an AMD EPYC of family 26 with
+AVX-512 (2026-12-24) wrote the same numbers bit for bit.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 import tempfile
@@ -45,7 +51,13 @@ EPISODES = 3
 STOP_AT = 137
 
 
-def another_cpu(name: str) -> None:
+def check_portable() -> None:
+    """Refuse to make numbers at another level than the suite's."""
+    if os.environ.get("NPY_ENABLE_CPU_FEATURES") != "X86_V3":
+        raise SystemExit("run at the portable level: lander numerics -- python " + __file__)
+
+
+def expected_only() -> None:
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as folder:
         shutil.copy(HERE / "checkpoint.pt", Path(folder) / "checkpoint.pt")
@@ -53,13 +65,14 @@ def another_cpu(name: str) -> None:
         assert resumed.global_step == STOP_AT and resumed.run()
     torch.save(
         {"rows": resumed.rows, "params": resumed.params, "target": resumed.target},
-        HERE / f"expected.{name}.pt",
+        HERE / "expected.pt",
     )
 
 
 def main() -> None:
-    if sys.argv[1:2] == ["--another-cpu"]:
-        another_cpu(sys.argv[2])
+    check_portable()
+    if sys.argv[1:2] == ["--expected-only"]:
+        expected_only()
         return
     torch.set_num_threads(1)
     config, env = DQNConfig(**CONFIG), make_config("nominal", **ENV)

@@ -11,18 +11,24 @@ It also writes
 - ``checkpoint.pt``: the ``mid`` case interrupted after :data:`STOP_AT` steps, written by
   the old code (a resumed run must end with the ``mid`` case's numbers).
 
-Float rounding differs between CPUs (another BLAS kernel, another SIMD width), and a few
-episodes turn a last-bit difference into another action. So the numbers hold on the CPU
-they were made on: ``expected.json`` on an AVX-512 Intel Xeon. ``--another-cpu NAME``, run
-at the same commit on another CPU, writes ``expected.NAME.json``: every case trained there,
-and ``mid-resumed``, the committed ``checkpoint.pt`` resumed there (on the first CPU that
-equals ``mid``). The test accepts the numbers of any one of these files, bit for bit.
+The numbers are those of the portable arithmetic level (``lander.numerics``), which the
+suite runs at: in the old checkout, with today's ``lander``, ``lander numerics -- python
+tests/data/dqn_regression_v1/make_fixture.py`` (it refuses otherwise; the script puts the
+checkout it lies in first on ``sys.path``). ``--expected-only``
+keeps the committed ``demos.npz`` and ``checkpoint.pt`` and writes ``expected.json`` alone:
+every case trained again, and ``mid-resumed``, the committed checkpoint resumed (the
+checkpoint was written at an AVX-512 Xeon's own kernels, so its resumption is not ``mid``).
+The committed ``expected.json`` was made so on an AVX2 AMD EPYC, whose own kernels are the
+portable level's (before the level existed: then named ``expected.avx2-amd-epyc.json``).
+The code of 3578ef2 run at the portable level on an AMD EPYC of family 26 with
+AVX-512 (2026-12-24) wrote the same numbers bit for bit.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -152,7 +158,13 @@ def resumed_mid() -> dict[str, Any]:
         return fingerprint(trainer)
 
 
-def another_cpu(name: str) -> None:
+def check_portable() -> None:
+    """Refuse to make numbers at another level than the suite's."""
+    if os.environ.get("NPY_ENABLE_CPU_FEATURES") != "X86_V3":
+        raise SystemExit("run at the portable level: lander numerics -- python " + __file__)
+
+
+def expected_only() -> None:
     torch.set_num_threads(1)
     demos = load_demonstrations(HERE / "demos.npz")
     expected: dict[str, Any] = {}
@@ -162,13 +174,14 @@ def another_cpu(name: str) -> None:
         expected[case] = fingerprint(trainer)
     expected["mid-resumed"] = resumed_mid()
     meta = {"torch": torch.__version__, "cpu": torch.backends.cpu.get_cpu_capability()}
-    out = HERE / f"expected.{name}.json"
-    out.write_text(json.dumps({"made_with": {**meta, "on": name}, **expected}, indent=1))
+    out = HERE / "expected.json"
+    out.write_text(json.dumps({"made_with": meta, **expected}, indent=1))
 
 
 def main() -> None:
-    if sys.argv[1:2] == ["--another-cpu"]:
-        another_cpu(sys.argv[2])
+    check_portable()
+    if sys.argv[1:2] == ["--expected-only"]:
+        expected_only()
         return
     torch.set_num_threads(1)
     demo_env = make_config("nominal", max_steps=120)

@@ -3,7 +3,7 @@
 Usage (from the repository root, with the project's virtual environment)::
 
     mkdir /tmp/v11 && git archive 866fcf4 | tar -x -C /tmp/v11
-    .venv/bin/python tests/data/stored_v11/make_fixture.py /tmp/v11
+    .venv/bin/lander numerics -- .venv/bin/python tests/data/stored_v11/make_fixture.py /tmp/v11
 
 Every ``lander`` command runs the OLD tree (``PYTHONPATH=OLD``, working directory ``OLD``,
 so that Ray's workers import it too). The stores are written in
@@ -204,11 +204,12 @@ def finish(old: Path, case: str, where: Path | None) -> dict[str, Any]:
     return read(case, root)
 
 
-def another_cpu(old: Path, name: str) -> int:
-    """Finish the committed partial stores twice each on this CPU with the old code and
-    write ``expected.NAME.json``: training rounds otherwise on another CPU, so the old
-    code's own numbers there are the ones to hold today's code to."""
-    expected: dict[str, Any] = {"made_by": {**_versions(old), "on": name}}
+def expected_only(old: Path) -> int:
+    """Finish the committed partial stores twice each with the old code and write
+    ``expected.json``: the partial stores were written at an AVX-512 Xeon's own kernels,
+    and the suite holds today's code to what the old code makes of them at the portable
+    level."""
+    expected: dict[str, Any] = {"made_by": _versions(old)}
     for case in ("tpe", "grid"):
         shutil.rmtree(PLACE / case, ignore_errors=True)
         shutil.copytree(HERE / case, PLACE / case)
@@ -216,7 +217,7 @@ def another_cpu(old: Path, name: str) -> int:
         first, second = finish(old, case, None), finish(old, case, None)
         assert first == second, f"{case}: two copies finished differently"
         expected[case] = {"name": f"stored-v11-{case}", "partial": partial, "final": first}
-    out = HERE / f"expected.{name}.json"
+    out = HERE / "expected.json"
     out.write_text(json.dumps(expected, indent=1, sort_keys=True) + "\n")
     shutil.rmtree(PLACE)
     return 0
@@ -224,12 +225,16 @@ def another_cpu(old: Path, name: str) -> int:
 
 def main(argv: list[str]) -> int:
     """``OLD [--finish-only]``: make the partial stores (unless told to reuse those here),
-    then finish each three times and write ``expected.json``. ``OLD --another-cpu NAME``:
-    see :func:`another_cpu`."""
+    then finish each three times and write ``expected.json``. ``OLD --expected-only``:
+    see :func:`expected_only`. Either runs at the portable arithmetic level only
+    (``lander numerics -- python tests/data/stored_v11/make_fixture.py OLD ...``): the old
+    code's commands and their Ray workers inherit its variables."""
     old = Path(argv[0]).resolve()
     check_old_code(old)
-    if argv[1:2] == ["--another-cpu"]:
-        return another_cpu(old, argv[2])
+    if os.environ.get("NPY_ENABLE_CPU_FEATURES") != "X86_V3":
+        raise SystemExit("run at the portable level: lander numerics -- python " + __file__)
+    if argv[1:2] == ["--expected-only"]:
+        return expected_only(old)
     if "--finish-only" not in argv:
         fresh(PLACE)
         make_tpe(old)
