@@ -5,13 +5,15 @@ Every ID of a scale works in one experiment, ``reproduce-6-<scale>``, in the sca
 stores, and each starts by running (or resuming) what it builds on:
 
 1. 6.2: the grid of :data:`SIZES` (``lander sweep`` of its spec: pretraining runs x
-   initialisations x update seeds), and its Pareto front of the mean and max terminal
-   xy-position, xy-velocity and z-velocity (§6.3.2). The pair carried on is the one with
+   initialisations x update seeds), and its Pareto front of the *mean* terminal
+   xy-position, xy-velocity and z-velocity (§6.3.2: the agents "were evaluated ... based
+   on the mean terminal position and velocity"). The pair carried on is the one with
    the most front members (ties: the pair of the member with the lowest mean z-velocity,
    then the lowest pair).
-2. 6.3: more update seeds of that pair (``--refine P,I --extra-seeds N``) and their front;
-   the agent carried on is the member with the lowest mean z-velocity (§6.3.2 chose seed
-   25 for its mean velocities).
+2. 6.3: more update seeds of that pair (``--refine P,I --extra-seeds N``) and their front
+   of the *maximum* terminal xy-position, xy-velocity and z-velocity (§6.3.2: "the aim was
+   to optimise for the worst-case performance"); the agent carried on is the member with
+   the lowest mean z-velocity (§6.3.2 chose seed 25 for its mean velocities).
 3. 6.4, 6.5: that agent rebuilt (its grid seeds, its online training episodes replayed),
    then flown on fresh test episodes with online updates, against the pretrained
    network with fixed weights (6.4), and with the optimiser flying the last 10 m against
@@ -193,18 +195,20 @@ def grid_of(context: RunContext) -> Grid:
     return Grid(spec, default_tracking_uri(context.stores), context, sizes)
 
 
-OBJECTIVES = tuple(
-    f"{stat}_{key}" for key in (XY_POSITION, XY_VELOCITY, Z_VELOCITY) for stat in ("mean", "max")
-)
-"""§6.3.2: mean and max of the terminal xy-position, xy-velocity and z-velocity."""
+TERMINALS = (XY_POSITION, XY_VELOCITY, Z_VELOCITY)
+GRID_OBJECTIVES = tuple(f"mean_{key}" for key in TERMINALS)
+"""Table 6.2's front (§6.3.2): the mean terminal xy-position, xy-velocity and z-velocity."""
+REFINED_OBJECTIVES = tuple(f"max_{key}" for key in TERMINALS)
+"""Table 6.3's front (§6.3.2, the worst case): their maxima over the test episodes."""
 CHOOSE_BY = f"mean_{Z_VELOCITY}"
 
 
-def front_of(cells: pd.DataFrame) -> pd.DataFrame:
-    """The Pareto front of ``cells`` over :data:`OBJECTIVES`, sorted by configuration."""
+def front_of(cells: pd.DataFrame, objectives: tuple[str, ...]) -> pd.DataFrame:
+    """The Pareto front of ``cells`` over ``objectives`` (all minimised), sorted by
+    configuration."""
     from studies.pareto import pareto_front
 
-    return pareto_front(cells, OBJECTIVES).sort_values(["pretrain", "init", "seed"])
+    return pareto_front(cells, objectives).sort_values(["pretrain", "init", "seed"])
 
 
 def choose_pair(front: pd.DataFrame) -> tuple[int, int]:
@@ -238,7 +242,7 @@ def _refined(context: RunContext) -> tuple[Grid, tuple[int, int], pd.DataFrame]:
     from studies.kinds.eqlm_grid import GridKind
 
     grid, cells = _grid_cells(context)
-    pair = choose_pair(front_of(cells))
+    pair = choose_pair(front_of(cells, GRID_OBJECTIVES))
     grid.run(GridKind(grid.spec, pair, grid.sizes.extra_seeds), "Table 6.3 seeds")
     all_cells = grid.cells()
     mine = all_cells[
@@ -252,7 +256,7 @@ def _refined(context: RunContext) -> tuple[Grid, tuple[int, int], pd.DataFrame]:
 def chosen_cell(context: RunContext) -> tuple[Grid, tuple[int, int, int]]:
     """The agent Tables 6.4-6.8 carry on: (pretrain, init, seed)."""
     grid, pair, seeds = _refined(context)
-    return grid, (*pair, choose_seed(front_of(seeds)))
+    return grid, (*pair, choose_seed(front_of(seeds, REFINED_OBJECTIVES)))
 
 
 # ------------------------------------------------------------------------- the tables
@@ -337,7 +341,7 @@ def _grid_budget(grid: Grid) -> str:
 def run_table_6_2(context: RunContext) -> Reproduction:
     """Table 6.2: the grid's Pareto front (see the module docstring)."""
     grid, cells = _grid_cells(context)
-    front = front_of(cells)
+    front = front_of(cells, GRID_OBJECTIVES)
     pair = choose_pair(front)
     measured = _front_rows(
         front,
@@ -347,8 +351,8 @@ def run_table_6_2(context: RunContext) -> Reproduction:
     measured += _pooled(cells, "ours: the whole grid")
     s = grid.spec
     notes = (
-        f"{len(front)} of {len(cells)} agents are on the front of the mean and max terminal "
-        "xy-position, xy-velocity and z-velocity over their test episodes.",
+        f"{len(front)} of {len(cells)} agents are on the front of the mean terminal "
+        "xy-position, xy-velocity and z-velocity over their test episodes (§6.3.2).",
         f"Carried on (Table 6.3): pretraining run {pair[0]}, init {pair[1]}, the pair with "
         "the most front members (ties: its member's lowest mean z-velocity).",
         "Run numbers are arbitrary, as in the thesis: our rows are not the thesis's agents.",
@@ -364,7 +368,7 @@ def run_table_6_2(context: RunContext) -> Reproduction:
 def run_table_6_3(context: RunContext) -> Reproduction:
     """Table 6.3: the front of the chosen pair's further update seeds."""
     grid, pair, seeds = _refined(context)
-    front = front_of(seeds)
+    front = front_of(seeds, REFINED_OBJECTIVES)
     chosen = choose_seed(front)
     measured = _front_rows(
         front, lambda r: f"ours: seed {r['seed']}", lambda r: r["seed"] == chosen
@@ -374,6 +378,8 @@ def run_table_6_3(context: RunContext) -> Reproduction:
     notes = (
         f"Pretraining run {pair[0]}, init {pair[1]} (chosen in Table 6.2); update seeds "
         f"{first}-{last}, the grid's own seeds left out as the thesis's 32 were new ones.",
+        f"The front is that of the maximum terminal xy-position, xy-velocity and z-velocity "
+        f"over the test episodes (§6.3.2: the worst case): {len(front)} of {len(seeds)} seeds.",
         f"Carried on (Tables 6.4-6.8): seed {chosen}, the front member with the lowest mean "
         "z-velocity.",
         touchdowns(f"The {len(seeds)} seeds", seeds),
@@ -613,7 +619,8 @@ RUNNERS: dict[str, Runner] = {
 
 
 __all__ = [
-    "OBJECTIVES",
+    "GRID_OBJECTIVES",
+    "REFINED_OBJECTIVES",
     "RUNNERS",
     "SIZES",
     "Grid",

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 from mlflow.tracking import MlflowClient
 
+from lander import numerics
 from lander.vocabulary import (
     CLONED_FROM_METRIC,
     EPISODE_RETURN,
@@ -107,6 +108,11 @@ def test_the_readme_population_runs_exploits_and_is_reported(
     members = _members(root, "pbt-tiny")
     assert [r.info.status for r in members] == ["FINISHED"] * 3
     eid = members[0].info.experiment_id
+    # Tune's trainables compute at this process's arithmetic level, and their runs say so
+    here = numerics.in_force(load_torch=True)
+    seed_runs = client.search_runs([eid], "tags.`lander.kind` = 'seed'")
+    assert seed_runs and {r.data.tags["lander.simd"] for r in seed_runs} == {here.simd()}
+    assert {r.data.tags["lander.numerics"] for r in seed_runs} == {here.mode}
     # every clone is recorded as it happened, and in the lineage of the weights it made
     made = {
         int(r.data.tags["lander.trial"]): client.get_metric_history(

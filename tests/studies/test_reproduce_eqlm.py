@@ -9,13 +9,41 @@ import pandas as pd
 import pytest
 
 from lander.vocabulary import TERMINAL_METRICS, XY_POSITION
-from studies.reproduce.eqlm_tables import choose_pair, choose_seed, episode_rows, touchdowns
+from studies.reproduce.eqlm_tables import (
+    GRID_OBJECTIVES,
+    REFINED_OBJECTIVES,
+    choose_pair,
+    choose_seed,
+    episode_rows,
+    front_of,
+    touchdowns,
+)
 
 Z = "mean_z_velocity_mps"
 
 
 def _front(rows: list[tuple[int, int, int, float]]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["pretrain", "init", "seed", Z])
+
+
+def _cells(rows: dict[int, tuple[float, float]]) -> pd.DataFrame:
+    """Cells of seeds whose xy-position mean and max are given, alike in every other term."""
+    out = []
+    for seed, (mean, high) in rows.items():
+        row = {"pretrain": 0, "init": 0, "seed": seed}
+        for key in ("xy_position_m", "xy_velocity_mps", "z_velocity_mps"):
+            row[f"mean_{key}"], row[f"max_{key}"] = 1.0, 2.0
+        row["mean_xy_position_m"], row["max_xy_position_m"] = mean, high
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def test_table_6_2s_front_is_of_the_means_and_6_3s_of_the_maxima() -> None:
+    """§6.3.2: the grid's agents are judged by their mean terminal state, the refined seeds
+    by their worst case. Seed 0 has the better mean, seed 1 the better maximum."""
+    cells = _cells({0: (1.0, 50.0), 1: (3.0, 10.0)})
+    assert list(front_of(cells, GRID_OBJECTIVES)["seed"]) == [0]
+    assert list(front_of(cells, REFINED_OBJECTIVES)["seed"]) == [1]
 
 
 def test_the_pair_with_most_front_members_is_carried_on() -> None:
