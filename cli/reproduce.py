@@ -129,7 +129,9 @@ def listing() -> str:
         "these beside the thesis's numbers. Scales: full = the thesis's budget; reduced = "
         "the most that fits in about 2 hours on 2 cores (the default; more seeds than full "
         "where full is short); smoke = a few episodes, to try the pipeline: under 20 s on a "
-        "running Ray of an idle machine, 20-35 s from a new shell, which starts one. The "
+        "running Ray of an idle machine, 20-35 s from a new shell, which starts one. A "
+        "scale that cuts the thesis's training episodes cuts epsilon's decay N_eps alike "
+        "(and a search's N_eps range), so the schedule keeps its shape. The "
         "times below are estimates for a 2-core Intel Xeon. On an AMD EPYC, batching seeds "
         "gains less (BENCHMARKS.md): Tables 5.4 and A.3, 8 seeds per process, took 2.3 and 2 "
         "times their estimates there, partly beside other work.",

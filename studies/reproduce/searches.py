@@ -20,7 +20,12 @@ from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.selection import RULES
 from studies.reproduce.table import Measured, format_thesis, format_value
 from studies.reproduce.thesis import HyperparameterTable, thesis_data
-from studies.reproduce.training import CHECKPOINT_EVERY_STEPS, column_rows, read_trials
+from studies.reproduce.training import (
+    CHECKPOINT_EVERY_STEPS,
+    column_rows,
+    kept_schedule,
+    read_trials,
+)
 from studies.validation import seeds_text
 
 FIELDS = (
@@ -124,7 +129,24 @@ def search_spec(result_id: str, search: Search, scale: str) -> dict[str, Any]:
         int(sampler.get("n_startup_trials", 10)), max(1, work.count("trials") // 2)
     )
     data["sampler"] = sampler
+    full = CATALOGUE[result_id].work["full"][0].count("episodes")
+    space = dict(data.get("search_space", {}))
+    if "eps_decay_episodes" in space and work.count("episodes") < full:
+        space["eps_decay_episodes"] = kept_range(
+            dict(space["eps_decay_episodes"]), work.count("episodes"), full
+        )
+        data["search_space"] = space
     return data
+
+
+def kept_range(param: dict[str, Any], episodes: int, full_episodes: int) -> dict[str, Any]:
+    """An integer search range of N_eps (Eq. 2.11) cut as a scale cuts the episodes, so
+    that the searched schedules keep their shapes: each ends at the same fraction of the
+    run as at the thesis's budget (:func:`~studies.reproduce.training.kept_schedule`)."""
+    low = kept_schedule(int(param["low"]), episodes, full_episodes)
+    step = kept_schedule(int(param.get("step", 1)), episodes, full_episodes)
+    high = kept_schedule(int(param["high"]), episodes, full_episodes)
+    return {**param, "low": low, "high": low + step * max(0, (high - low) // step), "step": step}
 
 
 def _best_params(spec: Any, storage: str) -> tuple[dict[str, Any], float, int]:
@@ -185,6 +207,14 @@ def search_runner(result_id: str) -> Runner:
         losses: dict[str, tuple[int, float]] = {}
         measured: list[Measured] = []
         notes = []
+        full = CATALOGUE[result_id].work["full"][0].count("episodes")
+        cut = min(1.0, work.count("episodes") / full)
+        if cut < 1.0:
+            notes.append(
+                f"Epsilon's schedule keeps its shape at this scale: N_eps was searched over "
+                f"the specs' range cut as the episodes ({work.count('episodes')} of {full}), "
+                f"and the table shows the chosen N_eps at the thesis's budget (x {1 / cut:g})."
+            )
         for search in searches:
             searched = search_spec(result_id, search, context.scale)
             name = Path(search.spec).stem
@@ -192,6 +222,8 @@ def search_runner(result_id: str) -> Runner:
             params, loss, number = _best_params(spec, options.storage)
             agent, env = spec.configs(params)
             chosen[search.key] = {**agent.to_dict(), "tmax_xy_n": env.tmax_xy_n}
+            if cut < 1.0:  # the thesis's row is at its budget: compare like with like
+                chosen[search.key]["eps_decay_episodes"] = round(agent.eps_decay_episodes / cut)
             losses[search.key] = (number, loss)
             retrain = {
                 **searched,
@@ -237,4 +269,12 @@ RUNNERS: dict[str, Runner] = {key: search_runner(key) for key in SEARCHES}
 """The IDs this module runs."""
 
 
-__all__ = ["FIELDS", "RUNNERS", "SEARCHES", "Search", "hyperparameter_markdown", "search_spec"]
+__all__ = [
+    "FIELDS",
+    "RUNNERS",
+    "SEARCHES",
+    "Search",
+    "hyperparameter_markdown",
+    "kept_range",
+    "search_spec",
+]

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from agents.config import PRESETS
 from lander.vocabulary import (
     CURVE_FILE,
     FUEL,
@@ -99,6 +100,28 @@ class Trained:
     """How tests that lacked a metric were flown again (:mod:`studies.reproduce.retest`)."""
 
 
+def kept_schedule(n_eps: int, episodes: int, full_episodes: int) -> int:
+    """N_eps (Eq. 2.11) for a run of ``episodes`` that keeps the shape of the thesis's
+    schedule over ``full_episodes``: epsilon reaches its floor at the same fraction of the
+    run (a cut budget with the full N_eps would end still exploring)."""
+    if episodes >= full_episodes:
+        return n_eps
+    return max(1, round(n_eps * episodes / full_episodes))
+
+
+def _agent(setup: TableSetup, scale: str, episodes: int) -> dict[str, Any]:
+    """The spec's ``[agent]`` of ``setup`` at ``scale``: at a scale that cuts the thesis's
+    episodes, epsilon's schedule cut alike (:func:`kept_schedule`)."""
+    agent: dict[str, Any] = {"preset": setup.preset, **dict(setup.extra.get("agent", {}))}
+    full = CATALOGUE[setup.result_id].work["full"][0].count("episodes")
+    overrides = dict(agent.get("overrides", {}))
+    if setup.preset not in PRESETS or setup.key == "preset" or episodes >= full:
+        return agent  # no epsilon (PPO), a preset per column (each its own N_eps), or no cut
+    n_eps = int(overrides.get("eps_decay_episodes", PRESETS[setup.preset].eps_decay_episodes))
+    overrides["eps_decay_episodes"] = kept_schedule(n_eps, episodes, full)
+    return {**agent, "overrides": overrides}
+
+
 def study_spec(setup: TableSetup, scale: str, demos: str | None) -> dict[str, Any]:
     """The grid spec of ``setup`` at ``scale``: one trial per column, side by side."""
     entry = CATALOGUE[setup.result_id]
@@ -121,7 +144,7 @@ def study_spec(setup: TableSetup, scale: str, demos: str | None) -> dict[str, An
         # by its own rule from the curves below, whatever the study's value says
         "loss": rule.loss or "reward",
         "loss_last_n": rule.last_n,
-        "agent": {"preset": setup.preset, **dict(setup.extra.get("agent", {}))},
+        "agent": _agent(setup, scale, episodes),
         "env": {"overrides": env, **({"scenario": scenario} if scenario else {})},
         "grid": {setup.key: list(setup.columns.values())},
         "parallel": {
@@ -385,6 +408,7 @@ __all__ = [
     "TableSetup",
     "Trained",
     "column_rows",
+    "kept_schedule",
     "read_trials",
     "study_spec",
     "table_runner",
