@@ -452,16 +452,23 @@ def run_table_6_4(context: RunContext) -> Reproduction:
     pretrained = next(f for k, f in frames.items() if k.startswith("pretrained/"))
     eqlm = next(f for k, f in frames.items() if k.startswith("eqlm/"))
     runs = grid.spec.pretrain.runs
-    mine = "the carried-on agent's" if best == p else f"not the carried-on agent's ({p})"
+    # §6.3.3 compares the EQLM agent with its own pretrained network with fixed weights:
+    # the pretraining run it was initialised from, whatever the other runs did.
     measured = [
         *episode_rows(
-            pretrained[pretrained.agent == best],
+            pretrained[pretrained.agent == p],
             "pretrained",
-            f"ours: pretraining run {best}, best last-100 return; {mine}",
+            f"ours: pretraining run {p}, the EQLM agent's own",
         ),
         *episode_rows(pretrained, "pretrained", f"ours: {runs} runs pooled"),
         *episode_rows(eqlm, "EQLM updates", _chosen_label(cell)),
     ]
+    if best != p:
+        measured[1:1] = episode_rows(
+            pretrained[pretrained.agent == best],
+            "pretrained",
+            f"ours: pretraining run {best}, the best last-100 return (not the agent's own)",
+        )
     n = grid.sizes.test_episodes
     notes = (
         f"The agent carried on from Table 6.3, rebuilt from its grid seeds and its "

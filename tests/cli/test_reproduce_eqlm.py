@@ -80,6 +80,13 @@ def test_each_table_has_the_thesis_rows_of_the_data_and_ours(
     else:
         # every thesis column has our rows for every metric
         assert {(a, m) for a, m, _ in ours} >= set(thesis)
+    if result_id == "6.4":
+        # the pretrained row the thesis compares with is the EQLM agent's own pretraining
+        # run (§6.3.3), named first, whichever run had the best training return
+        seeds = re.search(r"^- seeds: pre (\d+), init", written, re.MULTILINE)
+        assert seeds is not None, written
+        first = next(src for a, _, src, _ in rows if a == "pretrained" and src != "thesis")
+        assert first == f"ours: pretraining run {seeds.group(1)}, the EQLM agent's own"
     # every table says how many of its agents' test episodes touched down (the terminal
     # state of one the time limit ended is not a landing): 6.4 and 6.7 have two groups
     said = re.findall(
