@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import sys
 from typing import Any
 
 from lander import numerics
@@ -19,6 +20,7 @@ from lander import numerics
 def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "numerics",
+        usage="lander numerics [-h] [-- CMD [ARG ...]]",
         help="show the arithmetic level in force, or run a command at it",
         description=(
             "Show the arithmetic level in force (LANDER_NUMERICS=portable, the default, or "
@@ -38,8 +40,9 @@ def run(args: argparse.Namespace) -> int:
     cmd = args.cmd[1:] if args.cmd[:1] == ["--"] else args.cmd
     if cmd:
         found = shutil.which(cmd[0])
-        if found is None:
-            raise FileNotFoundError(f"-- CMD: {cmd[0]!r} is no command found on PATH")
+        if found is None:  # as a shell says it, and with its status
+            print(f"lander numerics: {cmd[0]}: command not found", file=sys.stderr)
+            return 127
         os.execv(found, cmd)
     level = numerics.in_force(load_torch=True)
     print(f"level:     {level.mode}{f' ({level.note})' if level.note else ''}")

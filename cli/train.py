@@ -306,6 +306,7 @@ def _write_run_json(
         "episodes": args.episodes,
         "demos": None if args.demos is None else str(args.demos),
         "device": args.device,
+        "threads": args.threads,
         # The arithmetic that made the numbers (level, CPU, kernels, library versions):
         # on the CPU, the same config and seeds give the same numbers at the same level.
         "numerics": numerics.in_force(load_torch=True).to_dict(),

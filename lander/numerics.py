@@ -18,10 +18,13 @@ joins gets them in the job's runtime environment (:func:`ray_env_vars`).
 ``LANDER_NUMERICS=native`` opts out (each library then uses its fastest kernels for this
 CPU, and the numbers are this CPU's). A variable of :data:`PORTABLE_ENV` that the
 environment already sets is kept as it is (the level is then ``custom``). A process that
-loaded numpy before ``lander`` computes at numpy's native level: the first
-:func:`in_force` says so once, on stderr, and the records say what was in force.
-:func:`in_force` reads the level from the libraries themselves, not from the variables,
-and every record of numbers carries it (:meth:`Numerics.tags`, :meth:`Numerics.to_dict`).
+loaded numpy (or torch) before ``lander`` computes at numpy's own level: importing
+``lander`` warns once (:class:`NumericsWarning`), and the records say what was in force.
+:func:`in_force` reads numpy's, torch's and OpenBLAS's kernels from the libraries
+themselves; MKL's mode and oneDNN's cap only from their variables (MKL offers no reading
+through torch), so where torch computed before ``lander`` the record says MKL's mode is
+uncertain. Every record of numbers carries the level (:meth:`Numerics.tags`,
+:meth:`Numerics.to_dict`).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import platform
 import sys
 import warnings
 from collections.abc import Mapping, MutableMapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -92,6 +95,7 @@ class Applied:
     unavailable: str | None = None
     numpy_first: bool = False
     error: str | None = None
+    torch_first: bool = False
 
 
 _applied: Applied | None = None
@@ -106,6 +110,36 @@ def _cpu_flags(cpuinfo: str) -> set[str] | None:
     return None
 
 
+def _non_linux_flags() -> set[str] | None:
+    """AVX2 and FMA as the OS reports them where there is no ``/proc/cpuinfo`` (Windows,
+    macOS); None where it cannot tell."""
+    if sys.platform == "win32":
+        try:
+            import ctypes
+
+            present = ctypes.windll.kernel32.IsProcessorFeaturePresent  # type: ignore[attr-defined]
+            # PF_AVX2_INSTRUCTIONS_AVAILABLE (40); Windows reports no FMA flag of its own,
+            # and every CPU with AVX2 has FMA3
+            return {"avx2", "fma"} if present(40) else set()
+        except (OSError, AttributeError):
+            return None
+    if sys.platform == "darwin":
+        import subprocess
+
+        try:
+            done = subprocess.run(
+                ["sysctl", "-n", "machdep.cpu.leaf7_features", "machdep.cpu.features"],
+                capture_output=True,
+                text=True,
+                timeout=5,
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
+        words = set(done.stdout.lower().split())
+        return {f for f in _REQUIRED_FLAGS if f in words} if done.returncode == 0 else None
+    return None
+
+
 def unavailable() -> str | None:
     """Why this machine has no portable level (None: it has)."""
     arch = platform.machine().lower()
@@ -116,23 +150,29 @@ def unavailable() -> str | None:
     except OSError:
         flags = None
     if flags is None:
-        return None  # not Linux: every x86-64 CPU of the last decade has AVX2 and FMA
+        flags = _non_linux_flags()
+    if flags is None:  # numpy would refuse to start on a CPU without them: keep its own
+        return "this CPU's features could not be read"
     missing = [f for f in _REQUIRED_FLAGS if f not in flags]
     return f"this CPU lacks {', '.join(missing).upper()}" if missing else None
 
 
 def apply(environ: MutableMapping[str, str] | None = None) -> Applied:
     """Set the level :data:`MODE_VAR` asks for in ``environ`` (default: this process's,
-    so that every library and child process reads it). Idempotent; never raises: a bad
-    :data:`MODE_VAR` is kept in :attr:`Applied.error` and raised by :func:`check`."""
+    so that every library and child process reads it). Idempotent; never raises. A
+    :data:`MODE_VAR` of no known level sets the portable one, warns, and is kept in
+    :attr:`Applied.error`, which :func:`check` raises (the ``lander`` command refuses it)."""
     global _applied
     env = os.environ if environ is None else environ
-    mode = env.get(MODE_VAR, "").strip().lower() or PORTABLE
-    numpy_first = "numpy" in sys.modules
+    shown = env.get(MODE_VAR, "")
+    mode = shown.strip().lower() or PORTABLE
+    error = None
     if mode not in MODES:
-        shown = env.get(MODE_VAR, "")
-        applied = Applied(mode, error=f"{MODE_VAR}={shown!r}; allowed: {', '.join(MODES)}")
-    elif mode == NATIVE:
+        error = f"{MODE_VAR}={shown!r}; allowed: {', '.join(MODES)}"
+        mode = PORTABLE
+    numpy_first = "numpy" in sys.modules
+    torch_first = "torch" in sys.modules
+    if mode == NATIVE:
         changed = [k for k, v in NATIVE_ENV.items() if env.setdefault(k, v) == v]
         applied = Applied(mode, set=tuple(changed), numpy_first=numpy_first)
     elif (why := unavailable()) is not None:
@@ -149,10 +189,15 @@ def apply(environ: MutableMapping[str, str] | None = None) -> Applied:
                 env[key] = value
                 done.append(key)
         applied = Applied(mode, tuple(done), tuple(kept), numpy_first=numpy_first)
+    applied = replace(applied, error=error, torch_first=torch_first)
     if environ is None:
         _applied = applied
-        if numpy_first and mode == PORTABLE and applied.unavailable is None:
-            _warn_numpy_first()
+        if error is not None:
+            warnings.warn(
+                f"{error}: computing at the portable level", NumericsWarning, stacklevel=3
+            )
+        if (numpy_first or torch_first) and mode == PORTABLE and applied.unavailable is None:
+            _warn_loaded_first(numpy_first, torch_first)
     return applied
 
 
@@ -160,19 +205,25 @@ class NumericsWarning(RuntimeWarning):
     """This process computes at another level than the one asked for."""
 
 
-def _warn_numpy_first() -> None:
-    """Say once that numpy, loaded before :mod:`lander`, runs at its native level (its
-    children, which read the variables, compute at the portable one)."""
-    level = _numpy_simd()
-    if level == PORTABLE_ENV["NPY_ENABLE_CPU_FEATURES"]:
+def _warn_loaded_first(numpy_first: bool, torch_first: bool) -> None:
+    """Say once that numpy or torch, loaded before :mod:`lander`, may run at their own
+    level in this process (its children, which read the variables, compute at the
+    portable one). Pointed at the importing line of the caller."""
+    said = []
+    level = _numpy_simd() if numpy_first else PORTABLE_ENV["NPY_ENABLE_CPU_FEATURES"]
+    if level != PORTABLE_ENV["NPY_ENABLE_CPU_FEATURES"]:
+        said.append(f"numpy runs its {level} kernels, not X86_V3")
+    if torch_first:
+        said.append("torch may have started MKL in another mode than MKL_CBWR=AVX2")
+    if not said:
         return  # the variables were in the environment before numpy loaded
+    first = " and ".join(n for n, f in (("numpy", numpy_first), ("torch", torch_first)) if f)
     warnings.warn(
-        f"numpy was loaded before lander, so this process's numpy runs its {level} kernels, "
-        "not the portable level's X86_V3: its numbers may differ on another CPU, and their "
-        f"records say so (import lander before numpy; {MODE_VAR}=native asks for the "
-        "native level and silences this)",
+        f"{first} loaded before lander, so in this process {'; '.join(said)}: its numbers may "
+        "differ on another CPU, and their records say so (import lander first; "
+        f"{MODE_VAR}=native asks for the native level and silences this)",
         NumericsWarning,
-        stacklevel=3,
+        stacklevel=4,
     )
 
 
@@ -276,6 +327,7 @@ class Numerics:
     torch: str
     mkl: str
     note: str
+    scipy: str = ""
 
     def simd(self) -> str:
         return (
@@ -284,7 +336,7 @@ class Numerics:
         )
 
     def libraries(self) -> str:
-        return f"numpy {self.numpy}, torch {self.torch}, MKL {self.mkl}"
+        return f"numpy {self.numpy}, torch {self.torch}, MKL {self.mkl}, SciPy {self.scipy}"
 
     def describe(self) -> str:
         """One line for a provenance: ``portable (numpy X86_V3, ...); numpy 2.4.6, ...``."""
@@ -320,12 +372,16 @@ def _numpy_simd() -> str:
     return found[-1] if found else "+".join(simd.get("baseline") or []) or "baseline"
 
 
+NOT_LOADED = "not loaded here"
+"""What a record says of MKL in a process that has not loaded torch (a study's driver)."""
+
+
 def _torch_simd(load: bool) -> tuple[str, str]:
     """torch's CPU capability and MKL version; read from torch only where it is loaded
     (or ``load``): otherwise what ATEN_CPU_CAPABILITY will make it."""
     if "torch" not in sys.modules and not load:
         wanted = os.environ.get("ATEN_CPU_CAPABILITY")
-        return (f"{wanted.upper()} (set, torch not loaded)" if wanted else "not loaded"), "?"
+        return (f"{wanted.upper()} when it loads" if wanted else "not loaded"), NOT_LOADED
     import torch
 
     mkl = "none"
@@ -358,16 +414,18 @@ def in_force(load_torch: bool = False) -> Numerics:
     global _in_force
     check()
     torch_loaded = "torch" in sys.modules or load_torch
-    if _in_force is not None and (not torch_loaded or _in_force.mkl != "?"):
+    if _in_force is not None and (not torch_loaded or _in_force.mkl != NOT_LOADED):
         return _in_force
     applied = _applied or Applied(os.environ.get(MODE_VAR, PORTABLE))
     numpy_simd = _numpy_simd()
     torch_simd, mkl = _torch_simd(load_torch)
     mkl_cbwr = os.environ.get("MKL_CBWR", "unset")
+    if applied.torch_first:  # MKL read the variable when torch first computed, maybe before
+        mkl_cbwr = f"{mkl_cbwr}, unless torch computed before lander set it"
     openblas = _openblas_core()
     portable = (
         numpy_simd == PORTABLE_ENV["NPY_ENABLE_CPU_FEATURES"]
-        and torch_simd.split()[0] in ("AVX2", "NOT")
+        and torch_simd.split()[0] in ("AVX2", "not")
         and mkl_cbwr == PORTABLE_ENV["MKL_CBWR"]
         and openblas in (PORTABLE_ENV["OPENBLAS_CORETYPE"], "none loaded")
     )
@@ -376,6 +434,8 @@ def in_force(load_torch: bool = False) -> Numerics:
         notes.append(applied.unavailable)
     if applied.numpy_first and numpy_simd != PORTABLE_ENV["NPY_ENABLE_CPU_FEATURES"]:
         notes.append("numpy was loaded before lander")
+    if applied.torch_first:
+        notes.append("torch was loaded before lander")
     if applied.kept:
         notes.append(f"{', '.join(applied.kept)} set by hand")
     if applied.mode == NATIVE or applied.unavailable:
@@ -393,6 +453,7 @@ def in_force(load_torch: bool = False) -> Numerics:
         torch=_version("torch"),
         mkl=mkl,
         note="; ".join(notes),
+        scipy=_version("scipy"),
     )
     return _in_force
 

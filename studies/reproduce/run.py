@@ -11,11 +11,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from lander import numerics
 from studies.reproduce import eqlm_tables, eqlm_timing, searches, training
 from studies.reproduce.catalogue import CATALOGUE, check_request, study_name, upstream
 from studies.reproduce.demonstrations import DEMO_FILE, run_table_5_2
-from studies.reproduce.provenance import git_commit, machine_description
+from studies.reproduce.provenance import arithmetic, git_commit, machine_description
 from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.table import (
     Provenance,
@@ -107,7 +106,7 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
         budget=result.budget,
         wall_time_s=time.perf_counter() - started,
         machine=machine_description(),
-        numerics=numerics.in_force(load_torch=True).describe(),
+        numerics=arithmetic(context.stores, f"{study_name(result_id)}-", context.scale),
         continued=continued and result.stored,
     )
     if is_figure(result.table_id):

@@ -194,6 +194,15 @@ def test_lander_numerics_shows_the_level_and_runs_a_command_at_it() -> None:
         timeout=120,
     )
     assert ran.returncode == 0 and ran.stdout.strip() == "['X86_V3']", ran.stderr
+    missing = subprocess.run(
+        [str(LANDER), "numerics", "--", "no-such-command-here"],
+        env=clean_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert missing.returncode == 127
+    assert missing.stderr.strip() == "lander numerics: no-such-command-here: command not found"
 
 
 def test_a_process_that_loaded_numpy_first_is_told_and_recorded_so() -> None:
@@ -209,8 +218,25 @@ def test_a_process_that_loaded_numpy_first_is_told_and_recorded_so() -> None:
     if numerics.unavailable() is not None or not native_dispatch_above_avx2():
         assert said == []  # numpy's own level is X86_V3 here: nothing to say
         return
-    assert len(said) == 1 and "numpy was loaded before lander" in said[0], said
+    assert len(said) == 1 and "numpy loaded before lander" in said[0], said
     assert level["mode"] == numerics.CUSTOM and "numpy was loaded before" in level["note"]
+
+
+@needs_portable
+def test_a_misspelled_level_warns_and_computes_at_the_portable_level() -> None:
+    code = (
+        "import warnings, json\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    import lander\n"
+        "import numpy\n"
+        "found = numpy.show_config(mode='dicts')['SIMD Extensions']['found']\n"
+        "print(json.dumps([[str(x.message) for x in w], found]))\n"
+    )
+    said, found = python(code, env=clean_env(LANDER_NUMERICS="portabel"))
+    assert said == ["LANDER_NUMERICS='portabel'; allowed: portable, native: computing at the "
+                    "portable level"]  # fmt: skip
+    assert found == ["X86_V3"]
 
 
 def test_the_cpu_is_named_by_vendor_family_model_and_stepping() -> None:

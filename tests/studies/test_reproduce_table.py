@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from lander.numerics import cpu_id
@@ -212,3 +214,62 @@ def test_the_wall_time_is_flagged_only_for_an_ids_own_earlier_work(tmp_path) -> 
         "6.2",
         "6.4",
     ]
+
+
+def _store_runs(stores: Path, experiment: str, tag_sets: list[dict[str, str]]) -> None:
+    from mlflow.tracking import MlflowClient
+
+    stores.mkdir(parents=True, exist_ok=True)
+    client = MlflowClient(f"sqlite:///{(stores / 'mlflow.db').resolve()}")
+    eid = client.create_experiment(experiment, artifact_location=(stores / "art").as_uri())
+    for tags in tag_sets:
+        client.create_run(eid, tags=tags)
+
+
+def _tags(mode: str, simd: str, libraries: str = "numpy 2.4.6, torch 2.13.0+cpu, MKL 2024.2"):
+    return {
+        "lander.numerics": mode,
+        "lander.simd": simd,
+        "lander.libraries": libraries,
+        "lander.cpu": "AMD EPYC (AuthenticAMD family 26 model 2 stepping 1)",
+    }
+
+
+def test_a_tables_arithmetic_is_its_stored_runs_not_the_rewriting_processes(tmp_path) -> None:
+    """A table written again from its stores says what its runs computed at."""
+    from studies.reproduce.provenance import arithmetic
+
+    native = _tags("native", "numpy AVX512_ICL, torch AVX512, MKL AUTO, OpenBLAS SkylakeX")
+    driver = _tags("portable", "numpy X86_V3, torch AVX2 when it loads", "MKL not loaded here")
+    _store_runs(tmp_path, "reproduce-4.4-smoke", [native, native, driver])
+    _store_runs(tmp_path, "reproduce-4.4-reduced", [_tags("portable", "numpy X86_V3")])
+    _store_runs(tmp_path, "reproduce-4.45-smoke", [_tags("portable", "numpy X86_V3")])
+    assert arithmetic(tmp_path, "reproduce-4.4-", "smoke") == (
+        "native: numpy AVX512_ICL, torch AVX512, MKL AUTO, OpenBLAS SkylakeX; "
+        "numpy 2.4.6, torch 2.13.0+cpu, MKL 2024.2; "
+        "on AMD EPYC (AuthenticAMD family 26 model 2 stepping 1) (2 stored runs)"
+    )
+
+
+def test_mixed_and_unrecorded_runs_are_said_so(tmp_path) -> None:
+    from studies.reproduce.provenance import arithmetic
+
+    old: dict[str, str] = {"lander.kind": "seed"}  # a run made before the level was recorded
+    _store_runs(
+        tmp_path,
+        "reproduce-6-reduced",
+        [_tags("native", "numpy AVX512_ICL"), _tags("portable", "numpy X86_V3"), old],
+    )
+    said = arithmetic(tmp_path, "reproduce-6-", "reduced")
+    assert said.startswith("mixed: ")
+    assert "native: numpy AVX512_ICL" in said and "portable: numpy X86_V3" in said
+    assert said.endswith("not recorded in 1 stored runs (made before it was recorded)")
+
+
+def test_a_table_that_stores_nothing_gives_this_processs_arithmetic(tmp_path) -> None:
+    from lander import numerics
+    from studies.reproduce.provenance import arithmetic
+
+    here = numerics.in_force(load_torch=True).describe()
+    assert arithmetic(tmp_path / "none", "reproduce-5.2-", "full") == here
+    assert not (tmp_path / "none").exists()  # no store made to find that out
