@@ -120,7 +120,9 @@ def _search(
             "sampling after half the trials (after the specs' 10 at full scale).",
             "Both searches use sampler seed 0 over the same space, so their random start-up "
             "trials are the same configurations, scored by the two losses: what they then "
-            "choose differs by the loss, not by the draw (the thesis ran them separately).",
+            "choose differs by the loss, not by the draw (the thesis ran them separately). "
+            "At reduced scale's 500 episodes the reward loss averages the whole run, as the "
+            "area loss does, so the two rank trials nearly alike and may choose alike.",
         ),
     )
 
