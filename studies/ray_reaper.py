@@ -45,8 +45,13 @@ def session_processes(session_dir: str) -> list[Any]:
     process title (``ray::DashboardAgent``) but keep their log files open there.
     """
     import os
+    import re
 
     psutil = load_psutil()
+    folder = session_dir.rstrip(os.sep)
+    inside = folder + os.sep
+    # the folder itself, not a sibling that starts with its name (session_1, session_10)
+    mentioned = re.compile(re.escape(folder) + r"(?=$|[\s/'\",;:=])")
 
     found = []
     for proc in psutil.process_iter(["pid", "cmdline"]):
@@ -54,8 +59,8 @@ def session_processes(session_dir: str) -> list[Any]:
             continue
         cmdline = " ".join(proc.info["cmdline"] or [])
         try:
-            if session_dir in cmdline or any(
-                f.path.startswith(session_dir) for f in proc.open_files()
+            if mentioned.search(cmdline) or any(
+                f.path == folder or f.path.startswith(inside) for f in proc.open_files()
             ):
                 found.append(proc)
         except psutil.Error:
