@@ -1,7 +1,8 @@
 """The ``lander`` command line: the parser of every subcommand, and the error contract.
 
 Bad input exits 2 with one line on stderr naming the option or field; an interrupt exits
-130; anything else is a bug, reported on one line with exit status 1.
+128 + its signal (Ctrl-C 130, SIGTERM 143, SIGHUP 129); anything else is a bug, reported
+on one line with exit status 1.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from cli import (
     validate,
 )
 from lander import numerics as arithmetic
+from studies.engine.signals import stop_status
 from studies.errors import StudyError
 from studies.stores import quiet_artifact_downloads
 
@@ -128,8 +130,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``lander`` command; returns its exit status.
 
     Bad input exits 2 with one line on stderr naming the option or field; an
-    interrupt exits 130; anything else is a bug, reported on one line with exit
-    status 1 (``LANDER_TRACEBACK=1`` shows the traceback).
+    interrupt exits 128 + its signal (130, 143, 129); anything else is a bug, reported
+    on one line with exit status 1 (``LANDER_TRACEBACK=1`` shows the traceback).
     """
     parser = build_parser()
     args = parser.parse_command(argv)
@@ -142,7 +144,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print(f"lander {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return stop_status()
     except BrokenPipeError:
         # The reader went away (`lander ... | head`): not an error of ours. Point stdout at
         # devnull so that the interpreter's final flush does not raise again.

@@ -21,6 +21,7 @@ from typing import Any
 from cli import options
 from cli.args import output_dir
 from cli.sweep import Bars
+from studies.engine.signals import stop_status
 from studies.reproduce.catalogue import CATALOGUE, SCALES, Entry, Scale, check_request, upstream
 from studies.reproduce.result import RunContext
 from studies.reproduce.thesis import thesis_data
@@ -181,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
             "run the same command to resume",
             file=sys.stderr,
         )
-        return 130
+        return stop_status()
     finally:
         bars.close()
     args.out.mkdir(parents=True, exist_ok=True)

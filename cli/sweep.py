@@ -5,7 +5,7 @@ Optuna kind, an eqlm-grid spec as the grid kind. Every input (spec, options, sto
 address) is checked before any work starts, so that bad input is one line on stderr, exit
 status 2, and nothing written; a study that already has its trial count says so and starts
 no Ray. Ctrl-C, SIGTERM and SIGHUP stop a sweep cleanly: its running trials are marked
-interrupted and re-queued, and it exits 130.
+interrupted and re-queued, and it exits 128 + the signal (130, 143, 129).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from cli import options
 from cli.args import positive_int
+from studies.engine.signals import stop_status
 from studies.errors import StudyError
 from studies.kind import Progress
 from studies.spec import StudySpec
@@ -195,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
             "interrupted and re-queued; run the same command to resume",
             file=sys.stderr,
         )
-        return 130
+        return stop_status()
     finally:
         bars.close()
     name, root = summary.study_name, args.root
@@ -255,7 +256,7 @@ def _run_grid(args: argparse.Namespace, spec: Any) -> int:
         SweepOptions(tracking_uri=uri, ray_address=args.ray_address, root=args.root),
     )
     bars = Bars()
-    try:  # an interrupt keeps the finished cells; it ends as any Ctrl-C does (exit 130)
+    try:  # an interrupt keeps the finished cells; it ends as any stop does (128 + the signal)
         result = engine.run(bars)
     finally:
         bars.close()
@@ -306,7 +307,7 @@ def _run_pbt(args: argparse.Namespace, spec: StudySpec, storage: str, tracking: 
             "keeps their checkpoints); run the same command to resume",
             file=sys.stderr,
         )
-        return 130
+        return stop_status()
     finally:
         bars.close()
     root, name = args.root, summary.study_name

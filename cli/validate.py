@@ -27,6 +27,7 @@ from cli.args import (
 )
 from cli.sweep import Bars
 from lander.vocabulary import VALIDATION_TABLE_FILE
+from studies.engine.signals import stop_status
 from studies.stores import check_ray_address, default_storage, default_tracking_uri
 
 
@@ -142,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
             "marked interrupted; run the same command to resume",
             file=sys.stderr,
         )
-        return 130
+        return stop_status()
     finally:
         bars.close()
     if summary.trained == 0:

@@ -1,4 +1,5 @@
-"""Ctrl-C, SIGTERM and SIGHUP stop a driver the same way: as a KeyboardInterrupt.
+"""Ctrl-C, SIGTERM and SIGHUP stop a driver the same way: as a KeyboardInterrupt, whose
+command then exits 128 + the signal (:func:`stop_status`: 130, 143, 129).
 
 While :func:`stop_signals_raise` is active, the three raise KeyboardInterrupt in the main
 thread, so that one ``except KeyboardInterrupt`` in the engine re-queues the running trials
@@ -39,8 +40,27 @@ _STOP_SIGNALS = tuple(
 _stopped = threading.Event()
 """Set by a stop signal's handler; cleared when the stop has been acted on."""
 
+_last_signal: int = int(signal.SIGINT)
+"""The signal that stopped the driver last (SIGINT until another one does)."""
+
+
+def _remember(signum: int) -> None:
+    global _last_signal
+    _last_signal = int(signum)
+
+
+def stop_status() -> int:
+    """The exit status of a command that a stop ended: 128 + the signal, as a shell gives
+    it and schedulers read it (Ctrl-C 130, SIGTERM 143, SIGHUP 129). Read once: the next
+    stop is SIGINT's unless a signal says otherwise (a KeyboardInterrupt of the user's own
+    code is a Ctrl-C)."""
+    global _last_signal
+    status, _last_signal = 128 + _last_signal, int(signal.SIGINT)
+    return status
+
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
+    _remember(signum)
     _stopped.set()
     raise KeyboardInterrupt
 
@@ -104,6 +124,7 @@ def stop_signals_raise() -> Iterator[None]:
 
 def _raise_sigint(signum: int, frame: Any) -> None:
     signal.raise_signal(signal.SIGINT)
+    _remember(signum)  # after: the SIGINT's own handler may have noted SIGINT
 
 
 def stop_signals_as_sigint() -> contextlib.AbstractContextManager[None]:
@@ -125,4 +146,5 @@ __all__ = [
     "stop_signals_as_sigint",
     "stop_signals_ignored",
     "stop_signals_raise",
+    "stop_status",
 ]

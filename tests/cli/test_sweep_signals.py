@@ -194,7 +194,7 @@ def test_sigterm_marks_the_running_trial_interrupted_and_a_rerun_resumes(
         watcher.join(timeout=60)
         assert running, "the sweep never had a running trial"
         assert stray == [], "the trial ended before the SIGTERM came"
-        assert outcome.code == 130, outcome.err[-3000:]
+        assert outcome.code == 143, outcome.err[-3000:]  # 128 + SIGTERM, as a shell says
         assert not ray.is_initialized()  # the Ray it started is shut down
         err = outcome.err
         assert "SIGTERM received" not in err and "Traceback" not in err
