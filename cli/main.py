@@ -78,10 +78,21 @@ class OneLineParser(argparse.ArgumentParser):
         return parsed
 
 
+def _version() -> str:
+    """The installed distribution's version (``unknown`` when run from a bare tree)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("lander-studies")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def build_parser() -> OneLineParser:
     parser = OneLineParser(
         prog="lander", description="Sweeps and studies of RL agents for Mars powered descent."
     )
+    parser.add_argument("--version", action="version", version=f"lander {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     for command in COMMANDS:
         command.add_parser(sub)

@@ -12,6 +12,8 @@ import ast
 from collections import defaultdict
 from pathlib import Path
 
+import pytest
+
 from cli.main import build_parser
 
 CLI = Path(__file__).resolve().parents[2] / "cli"
@@ -120,8 +122,21 @@ def test_shared_options_are_added_only_by_cli_options():
     others = {p.name: _added_options(p) for p in sorted(CLI.glob("*.py")) if p.name != "options.py"}
     from cli.main import COMMANDS
 
-    # Every module that adds options is a command module, and every command module adds some.
+    # Every module that adds options is a command module, and every command module adds some;
+    # main.py adds lander's own, --version, and nothing else.
+    assert others.pop("main.py") == ["--version"]
     command_files = {m.__name__.rsplit(".", 1)[1] + ".py" for m in COMMANDS}
     assert {n for n, added in others.items() if added} == command_files
     shared = {n: [o for o in added if o in SHARED] for n, added in others.items()}
     assert {n: found for n, found in shared.items() if found} == {}
+
+
+def test_lander_version_names_the_installed_distribution(capsys) -> None:
+    from importlib import metadata
+
+    from cli.main import main
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.strip() == f"lander {metadata.version('lander-studies')}"
