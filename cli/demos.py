@@ -7,9 +7,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from cli.args import int_at_least, output_file
+from cli.progress import progress_bar
 
 
 def add_parser(sub: Any) -> None:
@@ -100,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         hindsight_horizon=args.hindsight_horizon,
         t_f_slack_s=args.t_f_slack,
     )
-    bar = tqdm(total=33, unit="demo", desc="demonstrations")
+    bar = progress_bar(total=33, unit="demo", desc="demonstrations")
 
     def progress(done: int, total: int) -> None:
         bar.total = total

@@ -15,10 +15,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from cli import options
 from cli.args import positive_int
+from cli.progress import progress_bar
 from studies.engine.signals import stop_status
 from studies.errors import StudyError
 from studies.kind import Progress
@@ -106,18 +105,14 @@ class Bars:
             if p.phase == self.phase and finished:
                 return  # its bar closed at 100 %: a repeated last report
             self.close()
-            self.bar = tqdm(
-                total=p.total,
-                initial=p.done,
-                unit=p.unit,
-                desc=p.label or p.phase,
-                dynamic_ncols=True,
+            self.bar = progress_bar(
+                total=p.total, initial=p.done, unit=p.unit, desc=p.label or p.phase
             )
             self.phase = p.phase
         self.bar.total = p.total
+        if p.details:  # drawn by the update below (off a terminal, only every so often)
+            self.bar.set_postfix(dict(p.details), refresh=False)
         self.bar.update(p.done - self.bar.n)
-        if p.details:
-            self.bar.set_postfix(dict(p.details))
         if finished:  # closed now, not when the next phase starts (set-up may come first)
             self.close()
 

@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from tqdm import tqdm
 
 from agents.config import PRESET_ENVIRONMENTS, AgentConfigError
 from agents.registry import (
@@ -48,6 +47,7 @@ from cli.args import (
     output_dir,
     positive_int,
 )
+from cli.progress import progress_bar
 from lander import numerics
 from lander.config import SCENARIOS, EnvConfig, make_config
 from lander.demo_file import DemoFileError, load_for
@@ -332,15 +332,14 @@ def _train_resumable(
             agent, env_config, seeds, args.episodes, demos, device=args.device
         )
     total = args.episodes * len(seeds)
-    bar = tqdm(
-        total=total, initial=len(trainer.rows), unit="ep", desc="training", dynamic_ncols=True
-    )
+    bar = progress_bar(total=total, initial=len(trainer.rows), unit="ep", desc="training")
 
     def progress(t: ResumableTrainer, steps_per_s: float) -> None:
-        bar.update(len(t.rows) - bar.n)
         recent = [r["return"] for r in t.rows[-50 * len(seeds) :]]
         mean = sum(recent) / len(recent) if recent else float("nan")
-        bar.set_postfix(mean_return=f"{mean:.1f}", steps_per_s=f"{steps_per_s * len(seeds):.0f}")
+        rate = f"{steps_per_s * len(seeds):.0f}"
+        bar.set_postfix(mean_return=f"{mean:.1f}", steps_per_s=rate, refresh=False)
+        bar.update(len(t.rows) - bar.n)  # draws the postfix too (off a terminal, now and then)
 
     trainer.run(checkpoint_dir=out, checkpoint_every_steps=args.checkpoint_every, progress=progress)
     bar.update(len(trainer.rows) - bar.n)

@@ -41,3 +41,16 @@ def test_each_stage_of_a_reproduction_has_its_own_named_bar(
     assert "area chosen trial: sweep:   0%" in shown  # a new bar, not the search's at 0/1
     assert "running=1" in shown
     assert "best=" not in shown  # a reproduction's columns are scored by different rules
+
+
+def test_off_a_terminal_a_bar_is_a_few_plain_lines(capsys: pytest.CaptureFixture[str]) -> None:
+    """stderr redirected (capsys is no terminal): 50 reports make a line at the start and
+    one at the end, not a redraw each, and no carriage returns."""
+    bars = Bars()
+    for done in range(51):
+        bars(Progress("sweep", done, 50, "trial", details={"best": f"{done}"}))
+    shown = capsys.readouterr().err
+    assert "\r" not in shown
+    lines = shown.splitlines()
+    assert len(lines) == 2 and shown.endswith("\n"), lines
+    assert lines[0].startswith("sweep:   0%") and lines[1].startswith("sweep: 100%")
