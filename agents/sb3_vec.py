@@ -57,12 +57,27 @@ class LanderVecEnv(VecEnv):
         return [getattr(self.venv, attr_name)] * len(self._indices(indices))
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        """Set an attribute of the vector env. Its B envs are one program and share their
+        attributes, so ``indices`` must name all of them (or be None)."""
+        self._all(self._indices(indices), "set_attr")
         setattr(self.venv, attr_name, value)
 
     def env_method(
         self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any
     ) -> list[Any]:
-        return [getattr(self.venv, method_name)(*args, **kwargs)]
+        """Call a method of the vector env once for all its envs (they are one program,
+        so ``indices`` must name all of them, or be None); its result, once per index."""
+        chosen = self._indices(indices)
+        self._all(chosen, "env_method")
+        return [getattr(self.venv, method_name)(*args, **kwargs)] * len(chosen)
+
+    def _all(self, chosen: list[int], what: str) -> None:
+        if sorted(chosen) != list(range(self.num_envs)):
+            raise ValueError(
+                f"{what}: indices={chosen} names some of the {self.num_envs} envs; allowed: "
+                "None or all of them (LanderVecEnv's envs are one program and share their "
+                "attributes; use DummyVecEnv for envs of their own)"
+            )
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
         return [False] * len(self._indices(indices))

@@ -160,3 +160,23 @@ def test_ppo_trains_on_our_vector_env_by_default():
     assert vec.reset().shape == (2, 5)
     with pytest.raises(AgentConfigError, match="vec_env"):
         SMALL_PPO.replace(vec_env="ray")
+
+
+def test_lander_vec_env_answers_per_index_and_refuses_part_of_its_envs() -> None:
+    """SB3's VecEnv methods take ``indices``: one answer per index, and since the envs are
+    one program, a call for only some of them is refused rather than applied to all."""
+    import pytest
+
+    from agents.sb3_vec import LanderVecEnv
+    from lander.config import make_config
+
+    venv = LanderVecEnv(make_config("nominal"), seeds=[0, 1, 2])
+    assert venv.env_method("__sizeof__", indices=[0, 1, 2]) == [venv.venv.__sizeof__()] * 3
+    assert len(venv.env_method("__sizeof__")) == 3
+    venv.set_attr("marker", 7)
+    assert venv.get_attr("marker", indices=[1]) == [7]
+    with pytest.raises(ValueError, match=r"indices=\[1\] names some of the 3 envs"):
+        venv.set_attr("marker", 8, indices=[1])
+    with pytest.raises(ValueError, match="env_method"):
+        venv.env_method("__sizeof__", indices=0)
+    assert venv.get_attr("marker") == [7, 7, 7]

@@ -129,3 +129,25 @@ def test_bad_vector_arguments():
         venv.reset(seed=[1, 2, 3])
     with pytest.raises(ValueError, match="reset_mask"):
         venv.reset(options={"reset_mask": np.array([1, 0])})
+
+
+def test_gym_make_vec_builds_our_vector_env_for_both_ids() -> None:
+    """Gymnasium's own constructor gives the one-program vector env, not B single envs
+    in a SyncVectorEnv, with the id's arguments and the caller's."""
+    import gymnasium as gym
+    import numpy as np
+
+    import lander
+
+    made = gym.make_vec(lander.ENV_ID, 4, scenario="disturbed")
+    direct = lander.PoweredDescentVectorEnv(4, scenario="disturbed")
+    assert type(made) is lander.PoweredDescentVectorEnv and made.num_envs == 4
+    a, _ = made.reset(seed=3)
+    b, _ = direct.reset(seed=3)
+    actions = np.random.default_rng(0).integers(made.actions.n, size=(20, 4))
+    for act in actions:
+        a, ra, *_ = made.step(act)
+        b, rb, *_ = direct.step(act)
+    assert np.array_equal(a, b) and np.array_equal(ra, rb)
+    continuous = gym.make_vec(lander.CONTINUOUS_ENV_ID, 2)
+    assert type(continuous) is lander.PoweredDescentVectorEnv and continuous.continuous
