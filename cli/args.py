@@ -50,6 +50,19 @@ def existing_file(text: str) -> Path:
     return path
 
 
+def spec_path(text: str) -> Path:
+    """A study spec: a TOML file, or the bare name of one shipped with the package
+    (``ch4-shaped-reward.toml``), which an installed copy has no folder of its own for.
+    A file of that name in the current folder comes first."""
+    path = Path(text)
+    if path.exists() or path.name != text or not text.endswith(".toml"):
+        return path
+    from studies.spec_files import bundled_spec
+
+    shipped = bundled_spec(text)
+    return shipped if shipped.is_file() else path
+
+
 def _path(text: str) -> Path:
     """A path option's value; an empty one, which would silently mean the current folder,
     is refused."""

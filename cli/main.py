@@ -94,6 +94,15 @@ def build_parser() -> OneLineParser:
     )
     parser.add_argument("--version", action="version", version=f"lander {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
+    add = sub.add_parser
+
+    def add_with_description(name: str, **kwargs: Any) -> Any:
+        # `lander X --help` opens with what X does (its line in `lander --help`), unless
+        # the command says more itself
+        kwargs.setdefault("description", kwargs.get("help"))
+        return add(name, **kwargs)
+
+    sub.add_parser = add_with_description  # type: ignore[method-assign]
     for command in COMMANDS:
         command.add_parser(sub)
     parser.commands = dict(sub.choices)

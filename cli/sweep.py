@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from cli import options
-from cli.args import positive_int
+from cli.args import positive_int, spec_path
 from cli.progress import progress_bar
 from studies.engine.signals import stop_status
 from studies.errors import StudyError
@@ -63,9 +63,20 @@ def _n_trials(p: argparse.ArgumentParser) -> None:
 def add_parser(sub: Any) -> None:
     """``sweep`` and ``quickstart`` (the bundled quickstart spec, same options)."""
     p = sub.add_parser(
-        "sweep", parents=_sweep_parents(), help="run or resume a study from a TOML spec"
+        "sweep",
+        parents=_sweep_parents(),
+        help="run or resume a study from a TOML spec",
+        description=(
+            "Run or resume a study (TPE, grid, PBT or the chapter-6 EQLM grid) from a TOML "
+            "spec; running the same command again resumes it."
+        ),
     )
-    p.add_argument("spec", type=Path, help="study spec (see studies/specs/)")
+    p.add_argument(
+        "spec",
+        type=spec_path,
+        help="a study spec: a TOML file, or the name of a bundled one (e.g. quickstart.toml, "
+        "ch4-shaped-reward.toml, eqlm-grid.toml)",
+    )
     _n_trials(p)
     p.add_argument(
         "--refine",

@@ -140,3 +140,24 @@ def test_lander_version_names_the_installed_distribution(capsys) -> None:
         main(["--version"])
     assert done.value.code == 0
     assert capsys.readouterr().out.strip() == f"lander {metadata.version('lander-studies')}"
+
+
+def test_every_command_s_help_says_what_it_does() -> None:
+    parser = build_parser()
+    for name, command in parser.commands.items():
+        text = command.format_help()
+        body = text.split("\n\n", 1)[1].strip()
+        assert command.description, name
+        assert body.startswith(command.description[:30]), (name, body[:80])
+
+
+def test_a_bundled_spec_is_found_by_its_name(tmp_path, monkeypatch) -> None:
+    from studies.spec_files import bundled_spec
+
+    monkeypatch.chdir(tmp_path)
+    args = build_parser().parse_command(["sweep", "quickstart.toml"])
+    assert args.spec == bundled_spec("quickstart.toml") and args.spec.is_file()
+    (tmp_path / "quickstart.toml").write_text("name = 'mine'\n")  # a file here comes first
+    assert build_parser().parse_command(["sweep", "quickstart.toml"]).spec == Path(
+        "quickstart.toml"
+    )
