@@ -13,7 +13,6 @@ from typing import Any
 from cli import options
 from cli.args import nonnegative_int, output_dir, positive_int
 from studies.spec import SpecError
-from studies.stores import default_tracking_uri
 
 
 def add_parser(sub: Any) -> None:
@@ -64,11 +63,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(
             f"--init {args.init}: grid {grid.name!r} has initialisations 0..{grid.inits - 1}"
         )
-    uri = args.tracking_uri or grid.tracking_uri or default_tracking_uri(args.root)
-    what = "--tracking-uri" if args.tracking_uri else f"{args.spec}: tracking_uri"
-    options.open_existing_tracking(
-        uri, what if args.tracking_uri or grid.tracking_uri else "--root"
-    )
+    uri, what = options.chosen_tracking(args, grid.tracking_uri, args.spec)
+    options.open_existing_tracking(uri, what)
     frame = changed_env_study(
         grid,
         uri,

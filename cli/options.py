@@ -15,7 +15,7 @@ from typing import Any
 
 from cli.args import positive_int, root_folder
 from studies.errors import StudyError
-from studies.stores import open_tracking
+from studies.stores import default_tracking_uri, open_tracking
 
 DEFAULT_ROOT = Path("runs")
 """Where the default storages live (``ROOT/optuna.db``, ``ROOT/mlflow.db``)."""
@@ -45,15 +45,36 @@ def storage(help: str | None) -> argparse.ArgumentParser:
     return p
 
 
+TRACKING_ENV = "MLFLOW_TRACKING_URI"
+"""MLflow's own variable for its tracking store, read as MLflow's tools read it."""
+
+
 def tracking_uri(help: str | None = None) -> argparse.ArgumentParser:
-    """``--tracking-uri URI``: an MLflow tracking store (default: decided by the command)."""
+    """``--tracking-uri URI``: an MLflow tracking store (default: :func:`chosen_tracking`)."""
     p = _parent()
     p.add_argument(
         "--tracking-uri",
         default=None,
-        help=help or "MLflow tracking URI (default: sqlite:////ABS/ROOT/mlflow.db)",
+        help=help
+        or f"MLflow tracking URI (default: {TRACKING_ENV}, else sqlite:////ABS/ROOT/mlflow.db)",
     )
     return p
+
+
+def chosen_tracking(
+    args: argparse.Namespace, spec_uri: str | None = None, spec: object = None
+) -> tuple[str, str]:
+    """The tracking store a command uses, and what named it (for its errors): a typed
+    ``--tracking-uri``, else the spec's own ``tracking_uri``, else ``MLFLOW_TRACKING_URI``,
+    else the store under ``--root``."""
+    if args.tracking_uri:
+        return str(args.tracking_uri), "--tracking-uri"
+    if spec_uri:
+        return str(spec_uri), f"{spec}: tracking_uri"
+    env = os.environ.get(TRACKING_ENV, "").strip()
+    if env:
+        return env, TRACKING_ENV
+    return default_tracking_uri(args.root), "--root"
 
 
 class _Typed(argparse.Action):
@@ -143,7 +164,9 @@ def open_existing_tracking(uri: str, option: str) -> Any:
 __all__ = [
     "DEFAULT_ROOT",
     "DEVICES",
+    "TRACKING_ENV",
     "available_devices",
+    "chosen_tracking",
     "device",
     "open_existing_tracking",
     "ray_address",

@@ -11,7 +11,7 @@ from typing import Any
 
 from cli import options
 from cli.args import output_file
-from studies.stores import default_tracking_uri, experiment_id, open_tracking
+from studies.stores import experiment_id, open_tracking
 
 SHORT_DEFAULT = "mean_xy_pos,max_xy_pos,mean_xy_vel,max_xy_vel,mean_z_vel,max_z_vel"
 
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     maximize = parse_objectives(_bare_as_mean(args.maximize))
     if not objectives and not maximize:
         raise ValueError("--objectives: give at least one objective, e.g. mean_xy_pos")
-    uri = args.tracking_uri or default_tracking_uri(args.root)
+    uri, _ = options.chosen_tracking(args)
     client = open_tracking(uri, create=False)
     eid = experiment_id(client, args.experiment, uri)
     runs = counted_runs(client, eid, args.filter)

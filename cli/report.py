@@ -11,7 +11,6 @@ from typing import Any
 
 from cli import options
 from cli.args import output_dir
-from studies.stores import default_tracking_uri
 
 STORAGE_HELP = (
     "the study's Optuna storage (default: the runs' lander.optuna_storage tag; "
@@ -38,7 +37,7 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from dashboards.report import build_report
 
-    uri = args.tracking_uri or default_tracking_uri(args.root)
+    uri, _ = options.chosen_tracking(args)
     index = build_report(args.experiment, uri, args.out, ui_url=args.ui_url, storage=args.storage)
     print(f"wrote {index} (open it in a browser; it needs no network)")
     return 0

@@ -155,11 +155,9 @@ def run(args: argparse.Namespace) -> int:
         )
     assert isinstance(spec, StudySpec)
     storage = args.storage or spec.storage or default_storage(args.root)
-    tracking = args.tracking_uri or spec.tracking_uri or default_tracking_uri(args.root)
+    tracking, named = options.chosen_tracking(args, spec.tracking_uri, args.spec)
     check_storage_url(storage, "--storage" if args.storage else f"{args.spec}: storage")
-    check_tracking_uri(
-        tracking, "--tracking-uri" if args.tracking_uri else f"{args.spec}: tracking_uri"
-    )
+    check_tracking_uri(tracking, named)
     check_ray_address(args.ray_address)
     if spec.kind == "pbt":
         return _run_pbt(args, spec, storage, tracking)
@@ -254,8 +252,8 @@ def _run_grid(args: argparse.Namespace, spec: Any) -> int:
             f"{args.spec}: pretrain.demos = {spec.pretrain.demos!r} does not exist "
             "(make it with `lander demos --state raw --out FILE`)"
         )
-    uri = args.tracking_uri or spec.tracking_uri or default_tracking_uri(args.root)
-    check_tracking_uri(uri, "--tracking-uri" if args.tracking_uri else f"{args.spec}: tracking_uri")
+    uri, named = options.chosen_tracking(args, spec.tracking_uri, args.spec)
+    check_tracking_uri(uri, named)
     check_ray_address(args.ray_address)
     engine = Engine(
         GridKind(spec, args.refine, extra_seeds),

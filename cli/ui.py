@@ -9,7 +9,7 @@ from typing import Any
 from cli import options
 from cli.args import port, positive_int
 from cli.serve import check_port_free, run_server
-from studies.stores import default_tracking_uri, mask_url
+from studies.stores import mask_url
 
 UI_LANDING = "#/experiments?workflowType=machine_learning"
 """Where ``lander ui`` sends the browser: MLflow 3's experiments list in its classic
@@ -34,8 +34,8 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    uri = args.tracking_uri or default_tracking_uri(args.root)
-    options.open_existing_tracking(uri, "--tracking-uri" if args.tracking_uri else "--root")
+    uri, named = options.chosen_tracking(args)
+    options.open_existing_tracking(uri, named)
     check_port_free(args.port)
     url = f"http://127.0.0.1:{args.port}/{UI_LANDING}"
     print(

@@ -28,7 +28,7 @@ from cli.args import (
 from cli.sweep import Bars
 from lander.vocabulary import VALIDATION_TABLE_FILE
 from studies.engine.signals import stop_status
-from studies.stores import check_ray_address, default_storage, default_tracking_uri
+from studies.stores import check_ray_address, default_storage
 
 
 def seed_range(text: str) -> list[int]:
@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     from studies.validation import plan_validation, seeds_text
 
     storage = args.storage or default_storage(args.root)
-    tracking = args.tracking_uri or default_tracking_uri(args.root)
+    tracking, _ = options.chosen_tracking(args)
     check_ray_address(args.ray_address)
     spec = None if args.spec is None else load_spec(args.spec)
     plan = plan_validation(

@@ -31,9 +31,13 @@ def _defined(parser: argparse.ArgumentParser) -> set[str]:
     return {a.dest for a in parser._actions} | set(parser._defaults) | {"command"}
 
 
+#: Helpers of cli.options that read a command's args for it, and what they read.
+READ_FOR_THE_COMMAND = {"chosen_tracking": {"tracking_uri", "root"}}
+
+
 def _reads(path: Path) -> set[str]:
     tree = ast.parse(path.read_text())
-    return {
+    direct = {
         node.attr
         for node in ast.walk(tree)
         if isinstance(node, ast.Attribute)
@@ -41,6 +45,13 @@ def _reads(path: Path) -> set[str]:
         and isinstance(node.value, ast.Name)
         and node.value.id == "args"
     }
+    helped = {
+        name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+        for name in READ_FOR_THE_COMMAND.get(node.func.attr, set())
+    }
+    return direct | helped
 
 
 def _commands_by_module() -> dict[str, list[tuple[str, argparse.ArgumentParser]]]:
@@ -161,3 +172,34 @@ def test_a_bundled_spec_is_found_by_its_name(tmp_path, monkeypatch) -> None:
     assert build_parser().parse_command(["sweep", "quickstart.toml"]).spec == Path(
         "quickstart.toml"
     )
+
+
+def test_mlflow_tracking_uri_is_the_store_below_what_a_user_typed(monkeypatch, tmp_path) -> None:
+    """MLflow's own variable names the tracking store, as for MLflow's tools; a typed
+    --tracking-uri and a spec's own tracking_uri come first, the store under --root last."""
+    from cli.options import chosen_tracking
+
+    args = argparse.Namespace(tracking_uri=None, root=tmp_path)
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    assert chosen_tracking(args) == (f"sqlite:///{(tmp_path / 'mlflow.db').resolve()}", "--root")
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "sqlite:////elsewhere/mlflow.db")
+    assert chosen_tracking(args) == ("sqlite:////elsewhere/mlflow.db", "MLFLOW_TRACKING_URI")
+    assert chosen_tracking(args, "sqlite:////spec.db", "s.toml") == (
+        "sqlite:////spec.db",
+        "s.toml: tracking_uri",
+    )
+    typed = argparse.Namespace(tracking_uri="sqlite:////typed.db", root=tmp_path)
+    assert chosen_tracking(typed, "sqlite:////spec.db", "s.toml")[1] == "--tracking-uri"
+
+
+def test_a_bad_mlflow_tracking_uri_is_named_by_the_command(monkeypatch, tmp_path, capsys):
+    from tests.cli.helpers import run_main
+
+    spec = Path(__file__).parent / "specs" / "b-tpe-tiny.toml"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/no/such/folder/m.db")
+    outcome = run_main(["sweep", str(spec), "--root", str(tmp_path / "runs")], capsys)
+    assert outcome.code == 2, outcome.err
+    assert outcome.error_lines[-1].startswith("lander sweep: error: MLFLOW_TRACKING_URI"), (
+        outcome.err
+    )
+    assert not (tmp_path / "runs").exists()  # refused before anything was written
