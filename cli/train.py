@@ -53,6 +53,7 @@ from lander.config import SCENARIOS, EnvConfig, make_config
 from lander.demo_file import DemoFileError, load_for
 from lander.stats import terminal_table_markdown
 from lander.vocabulary import CHECKPOINT_FILE, CURVE_FILE, PREVIOUS_CHECKPOINT_FILE, TEST_FILE
+from studies.engine.signals import raise_if_stopped, stop_signals_raise, stop_status
 
 LOCK_NAME = ".lock"
 
@@ -226,27 +227,50 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     _check_out(args, kind, out)  # before anything is created
     out.mkdir(parents=True, exist_ok=True)
-    with lock_folder(out):
-        _check_out(args, kind, out)  # again, now that no other run can write here
-        import torch
-
-        torch.set_num_threads(args.threads)
-        if kind.checkpoints is not None:
-            output = _train_resumable(args, kind.checkpoints, agent, env_config, seeds, demos)
-        else:
-            output = kind.train(agent, env_config, seeds, args.episodes, demos)
-            kind.save_weights(output, out)
-        diverged = output.diverged
-        _write_run_json(args, agent, env_config, seeds, out)
-        output.episodes.to_parquet(out / CURVE_FILE, index=False)
-        summary = {"diverged": {str(k): v for k, v in diverged.items()}}
-        if diverged:
-            print(f"diverged seeds (seed: episode): {diverged}")
-        if args.test_episodes > 0:
-            _write_test_tables(args, kind, env_config, seeds, output.policies, diverged, out)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    try:  # SIGTERM and SIGHUP (a scheduler's stop) end the run as Ctrl-C does
+        with stop_signals_raise(), lock_folder(out):
+            _train_in(args, kind, agent, env_config, seeds, demos, out)
+    except KeyboardInterrupt:
+        files = kind.checkpoints.files if kind.checkpoints is not None else ()
+        kept = (
+            f"its last checkpoint in {out} is kept: the same command with --resume continues it"
+            if any((out / n).is_file() for n in files)
+            else "nothing to resume (no checkpoint was written yet)"
+        )
+        print(f"lander train: interrupted; {kept}", file=sys.stderr)
+        return stop_status()
     print(f"outputs in {out}")
     return 0
+
+
+def _train_in(
+    args: argparse.Namespace,
+    kind: AgentKind,
+    agent: Any,
+    env_config: EnvConfig,
+    seeds: list[int],
+    demos: Any,
+    out: Path,
+) -> None:
+    """The run itself, in its locked ``--out``."""
+    _check_out(args, kind, out)  # again, now that no other run can write here
+    import torch
+
+    torch.set_num_threads(args.threads)
+    if kind.checkpoints is not None:
+        output = _train_resumable(args, kind.checkpoints, agent, env_config, seeds, demos)
+    else:
+        output = kind.train(agent, env_config, seeds, args.episodes, demos)
+        kind.save_weights(output, out)
+    diverged = output.diverged
+    _write_run_json(args, agent, env_config, seeds, out)
+    output.episodes.to_parquet(out / CURVE_FILE, index=False)
+    summary = {"diverged": {str(k): v for k, v in diverged.items()}}
+    if diverged:
+        print(f"diverged seeds (seed: episode): {diverged}")
+    if args.test_episodes > 0:
+        _write_test_tables(args, kind, env_config, seeds, output.policies, diverged, out)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
 
 def _check_out(args: argparse.Namespace, kind: AgentKind, out: Path) -> None:
@@ -279,17 +303,21 @@ def lock_folder(out: Path) -> Iterator[None]:
     A folder already locked by another process is a ValueError naming that process.
     """
     fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+    held = False
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 4096, 0).decode(errors="replace").strip() or "another process"
             raise ValueError(f"{out} is in use by {holder}") from None
+        held = True
         started = time.strftime("%Y-%m-%d %H:%M:%S %z")
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} (lander train started at {started})\n".encode(), 0)
         yield
     finally:
+        if held:  # the run is over: the file names no process any more
+            os.ftruncate(fd, 0)
         os.close(fd)  # releases the lock
 
 
@@ -340,10 +368,14 @@ def _train_resumable(
         rate = f"{steps_per_s * len(seeds):.0f}"
         bar.set_postfix(mean_return=f"{mean:.1f}", steps_per_s=rate, refresh=False)
         bar.update(len(t.rows) - bar.n)  # draws the postfix too (off a terminal, now and then)
+        raise_if_stopped()  # a stop whose KeyboardInterrupt a finaliser swallowed
 
-    trainer.run(checkpoint_dir=out, checkpoint_every_steps=args.checkpoint_every, progress=progress)
-    bar.update(len(trainer.rows) - bar.n)
-    bar.close()
+    try:
+        every = args.checkpoint_every
+        trainer.run(checkpoint_dir=out, checkpoint_every_steps=every, progress=progress)
+        bar.update(len(trainer.rows) - bar.n)
+    finally:  # also when stopped: the bar's last line comes before what the command says
+        bar.close()
     return checkpoints.output(trainer)
 
 

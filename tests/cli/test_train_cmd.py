@@ -66,6 +66,42 @@ def test_a_second_writer_is_refused_while_the_first_runs(tmp_path):
     assert len(pd.read_parquet(out / "episodes.parquet")) == 4
 
 
+def test_sigterm_stops_a_run_as_ctrl_c_does_and_says_how_to_resume(tmp_path):
+    """A scheduler's stop (SIGTERM) ends `lander train` cleanly: exit 143, a line that
+    says --resume continues from the kept checkpoint, the folder's lock released and
+    naming no process; the resumed run then finishes."""
+    import signal
+
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
+    cmd = [sys.executable, "-m", "cli.main"]
+    train = _train(out, 40, "--threads", "1", "--checkpoint-every", "300")
+    first = subprocess.Popen(
+        [*cmd, *train], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "checkpoint.pt").is_file():
+            assert first.poll() is None and time.monotonic() < deadline, first.stderr
+            time.sleep(0.1)
+        first.send_signal(signal.SIGTERM)
+        _, err = first.communicate(timeout=120)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert first.returncode == 143, err[-3000:]
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1] == (
+        f"lander train: interrupted; its last checkpoint in {out} is kept: the same command "
+        "with --resume continues it"
+    )
+    assert (out / ".lock").read_text() == ""  # names no process once the run is over
+    resumed = subprocess.run([*cmd, *train, "--resume"], env=env, capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert len(pd.read_parquet(out / "episodes.parquet")) == 80  # 2 seeds x 40 episodes
+
+
 def test_a_damaged_checkpoint_falls_back_to_the_previous_one(tmp_path, capsys):
     whole = tmp_path / "whole"
     assert run_main(_train(whole, 3), capsys).code == 0
