@@ -189,9 +189,16 @@ def test_the_studys_settings_are_rebuilt_or_taken_from_its_checked_spec(
 
 
 def test_validate_records_scores_resumes_and_reruns(
-    swept: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path
+    swept: Path,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    from cli import progress
     from studies.engine import Engine, SweepOptions
+
+    # capsys is no terminal: the bar prints a line per report only with no interval
+    monkeypatch.setattr(progress, "PLAIN_EVERY_S", 0.0)
     from studies.kinds.validation import ValidationKind
     from studies.validation import plan_validation
 
