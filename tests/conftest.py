@@ -64,3 +64,22 @@ def _migrated_mlflow_stores(tmp_path_factory: pytest.TempPathFactory) -> Any:
     SqlAlchemyStore.__init__ = init  # type: ignore[method-assign]
     yield
     SqlAlchemyStore.__init__ = original  # type: ignore[method-assign]
+
+
+@pytest.fixture(autouse=True)
+def _no_tracking_uri_left_behind() -> Any:
+    """A test that calls ``mlflow.set_tracking_uri`` sets ``MLFLOW_TRACKING_URI`` in this
+    process's environment, which ``lander`` honours (and the commands a later test starts
+    inherit): put it back as it was after every test."""
+    before = os.environ.get("MLFLOW_TRACKING_URI")
+    yield
+    if os.environ.get("MLFLOW_TRACKING_URI") != before:
+        import sys
+
+        mlflow = sys.modules.get("mlflow")
+        if mlflow is not None:
+            mlflow.set_tracking_uri(before)  # None unsets the variable and MLflow's global
+        if before is None:
+            os.environ.pop("MLFLOW_TRACKING_URI", None)
+        else:
+            os.environ["MLFLOW_TRACKING_URI"] = before
