@@ -29,6 +29,8 @@ from typing import Any
 
 from _common import machine, parser, write_json
 
+from lander import numerics
+
 HERE = Path(__file__).resolve().parent
 #: name -> seconds a quick run may take. Not here: weight_change.py (Figure 6.10's weight
 #: norms, no timing) and the long studies (seed_waves, pruning, pbt_vs_tpe: their quick
@@ -47,16 +49,7 @@ BENCHMARKS = {
     "startup": 900,
 }
 LEVELS = ("portable", "native")
-CLEARED = (
-    "NPY_ENABLE_CPU_FEATURES",
-    "NPY_DISABLE_CPU_FEATURES",
-    "ATEN_CPU_CAPABILITY",
-    "MKL_CBWR",
-    "ONEDNN_MAX_CPU_ISA",
-    "OPENBLAS_CORETYPE",
-    "OPENBLAS_L2_SIZE",
-    "LANDER_NUMERICS_REEXEC",
-)
+CLEARED = (*numerics.VARIABLES, "OPENBLAS_L2_SIZE", "LANDER_NUMERICS_REEXEC")
 
 
 def timings(results: Any, prefix: str = "") -> dict[str, float]:

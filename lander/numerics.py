@@ -70,6 +70,9 @@ NATIVE_ENV: dict[str, str] = {"MKL_CBWR": "AUTO"}
 _EXCLUSIVE = {"NPY_ENABLE_CPU_FEATURES": "NPY_DISABLE_CPU_FEATURES"}
 """numpy refuses to start when both of a pair are set: one set by the user keeps ours off."""
 
+VARIABLES = (MODE_VAR, *PORTABLE_ENV, *_EXCLUSIVE.values())
+"""Every environment variable that decides the arithmetic of a process."""
+
 _REQUIRED_FLAGS = ("avx2", "fma")
 """The CPU flags (``/proc/cpuinfo``) the portable level needs."""
 
@@ -86,11 +89,10 @@ class NumericsError(ValueError):
 
 @dataclass(frozen=True)
 class Applied:
-    """What :func:`apply` did in this process: the mode asked for, the variables it set,
-    and why the portable level could not be set, when it could not."""
+    """What :func:`apply` did in this process: the mode asked for, the variables it kept
+    as the user set them, and why the portable level could not be set, when it could not."""
 
     mode: str
-    set: tuple[str, ...] = ()
     kept: tuple[str, ...] = ()
     unavailable: str | None = None
     numpy_first: bool = False
@@ -102,12 +104,24 @@ _applied: Applied | None = None
 _in_force: Numerics | None = None
 
 
-def _cpu_flags(cpuinfo: str) -> set[str] | None:
+def _first_processor(cpuinfo: str) -> dict[str, str]:
+    """The fields of the first processor's block of a ``/proc/cpuinfo`` text."""
+    fields: dict[str, str] = {}
     for line in cpuinfo.splitlines():
-        key, _, value = line.partition(":")
-        if key.strip() == "flags":
-            return set(value.split())
-    return None
+        key, sep, value = line.partition(":")
+        if not sep:
+            if fields:  # the first processor's block is enough
+                break
+            continue
+        fields.setdefault(key.strip(), " ".join(value.split()))
+    return fields
+
+
+def _cpuinfo() -> str | None:
+    try:
+        return Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
 
 
 def _non_linux_flags() -> set[str] | None:
@@ -145,12 +159,9 @@ def unavailable() -> str | None:
     arch = platform.machine().lower()
     if arch not in ("x86_64", "amd64"):
         return f"no portable level on {arch or 'this architecture'} (x86-64 only)"
-    try:
-        flags = _cpu_flags(Path("/proc/cpuinfo").read_text())
-    except OSError:
-        flags = None
-    if flags is None:
-        flags = _non_linux_flags()
+    text = _cpuinfo()
+    listed = _first_processor(text).get("flags") if text is not None else None
+    flags = set(listed.split()) if listed is not None else _non_linux_flags()
     if flags is None:  # numpy would refuse to start on a CPU without them: keep its own
         return "this CPU's features could not be read"
     missing = [f for f in _REQUIRED_FLAGS if f not in flags]
@@ -173,12 +184,12 @@ def apply(environ: MutableMapping[str, str] | None = None) -> Applied:
     numpy_first = "numpy" in sys.modules
     torch_first = "torch" in sys.modules
     if mode == NATIVE:
-        changed = [k for k, v in NATIVE_ENV.items() if env.setdefault(k, v) == v]
-        applied = Applied(mode, set=tuple(changed), numpy_first=numpy_first)
+        for key, value in NATIVE_ENV.items():
+            env.setdefault(key, value)
+        applied = Applied(mode, numpy_first=numpy_first)
     elif (why := unavailable()) is not None:
         applied = Applied(mode, unavailable=why, numpy_first=numpy_first)
     else:
-        done: list[str] = []
         kept: list[str] = []
         for key, value in PORTABLE_ENV.items():
             other = _EXCLUSIVE.get(key)
@@ -187,8 +198,7 @@ def apply(environ: MutableMapping[str, str] | None = None) -> Applied:
                     kept.append(key if key in env else str(other))
             else:
                 env[key] = value
-                done.append(key)
-        applied = Applied(mode, tuple(done), tuple(kept), numpy_first=numpy_first)
+        applied = Applied(mode, tuple(kept), numpy_first=numpy_first)
     applied = replace(applied, error=error, torch_first=torch_first)
     if environ is None:
         _applied = applied
@@ -256,10 +266,9 @@ def check() -> None:
 def ray_env_vars() -> dict[str, str]:
     """The variables a Ray job's workers need to compute at this process's level (for
     ``runtime_env={"env_vars": ...}`` when joining a cluster started elsewhere)."""
-    names = (*PORTABLE_ENV, *_EXCLUSIVE.values())
     mode = _applied.mode if _applied is not None else os.environ.get(MODE_VAR, PORTABLE)
     # The mode always: a node started with another one would otherwise pass it on.
-    return {MODE_VAR: mode, **{k: os.environ[k] for k in names if k in os.environ}}
+    return {**describe_environment(), MODE_VAR: mode}
 
 
 @dataclass(frozen=True)
@@ -285,19 +294,7 @@ class CpuId:
 def cpu_id(cpuinfo: str | None = None) -> CpuId:
     """This machine's CPU from ``/proc/cpuinfo`` (``cpuinfo``: its text), or what
     :mod:`platform` knows where there is none."""
-    if cpuinfo is None:
-        try:
-            cpuinfo = Path("/proc/cpuinfo").read_text()
-        except OSError:
-            cpuinfo = ""
-    fields: dict[str, str] = {}
-    for line in cpuinfo.splitlines():
-        key, sep, value = line.partition(":")
-        if not sep:
-            if fields:  # the first processor's block is enough
-                break
-            continue
-        fields.setdefault(key.strip(), " ".join(value.split()))
+    fields = _first_processor((_cpuinfo() or "") if cpuinfo is None else cpuinfo)
     name = fields.get("model name") or platform.processor() or platform.machine() or "unknown"
     return CpuId(
         vendor=fields.get("vendor_id", ""),
@@ -461,8 +458,7 @@ def in_force(load_torch: bool = False) -> Numerics:
 def describe_environment(environ: Mapping[str, str] | None = None) -> dict[str, Any]:
     """The numerics variables of ``environ`` (default: this process's), for a record."""
     env = os.environ if environ is None else environ
-    names = (MODE_VAR, *PORTABLE_ENV, *_EXCLUSIVE.values())
-    return {k: env[k] for k in names if k in env}
+    return {k: env[k] for k in VARIABLES if k in env}
 
 
 __all__ = [
@@ -476,6 +472,7 @@ __all__ = [
     "TAG_LIBRARIES",
     "TAG_NUMERICS",
     "TAG_SIMD",
+    "VARIABLES",
     "Applied",
     "CpuId",
     "Numerics",

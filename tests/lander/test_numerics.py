@@ -26,8 +26,7 @@ MAKER = ROOT / "tests" / "data" / "dqn_regression_v1" / "make_fixture.py"
 LANDER = Path(sys.executable).parent / "lander"
 #: What the tests clear so that a subprocess starts as on a machine nobody configured
 #: (OPENBLAS_* stay as the machine has them: they keep old OpenBLAS builds correct).
-CLEARED = (numerics.MODE_VAR, "NPY_ENABLE_CPU_FEATURES", "NPY_DISABLE_CPU_FEATURES",
-           "ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA")  # fmt: skip
+CLEARED = tuple(v for v in numerics.VARIABLES if not v.startswith("OPENBLAS_"))
 
 needs_portable = pytest.mark.skipif(
     numerics.unavailable() is not None, reason=f"{numerics.unavailable()}"

@@ -22,8 +22,7 @@ from studies.ray_reaper import reap
 
 BIN = Path(sys.executable).parent
 SPEC = Path(__file__).parents[1] / "cli" / "specs" / "b-tpe-tiny.toml"
-CLEARED = (numerics.MODE_VAR, "NPY_ENABLE_CPU_FEATURES", "NPY_DISABLE_CPU_FEATURES",
-           "ATEN_CPU_CAPABILITY", "MKL_CBWR", "ONEDNN_MAX_CPU_ISA", "RAY_ADDRESS")  # fmt: skip
+CLEARED = (*(v for v in numerics.VARIABLES if not v.startswith("OPENBLAS_")), "RAY_ADDRESS")
 
 pytestmark = pytest.mark.skipif(
     numerics.unavailable() is not None, reason=f"{numerics.unavailable()}"
