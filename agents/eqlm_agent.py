@@ -23,6 +23,7 @@ from pydantic import model_validator
 from agents.config import AgentConfig, AgentConfigError
 from agents.eqlm import UpdateReport, eqlm_update, init_regularised, init_thesis
 from agents.evaluate import finish_by_guidance
+from agents.kernels import linear_tanh
 from agents.qnet import Params, forward
 from lander.config import EnvConfig
 from lander.configmodel import Count, Fraction, NonNegativeInt, Positive, require
@@ -118,6 +119,66 @@ class Memory:
         return int(self.obs.shape[0])
 
 
+CACHE_CHUNK = 512
+"""Rows of a memory whose features one pass computes (:class:`MemoryFeatures`)."""
+
+
+class MemoryFeatures:
+    """The frozen networks' outputs for the rows of a fixed memory, each row computed once.
+
+    An EQLM agent's hidden layers and target network never change, nor do its memories, so
+    a sampled row's features (the last hidden layer) and its target value
+    (``max_a Q_target(s', a)``) are the same at every update. They are computed for a whole
+    chunk of :data:`CACHE_CHUNK` consecutive rows the first time one of its rows is drawn,
+    and kept: a row's numbers then depend only on the network and its chunk, not on which
+    agent drew it, when, or with which batch-mates. Agents with the same networks (the cells
+    of one pretraining run) share one cache. On the host only (float32, as computed).
+    """
+
+    def __init__(self, memory: Memory, hidden: Params, target: Params) -> None:
+        self.memory = memory
+        self.hidden = hidden  # one network: each tensor (1, ...)
+        self.target = target
+        n = len(memory)
+        self.h = np.empty((n, hidden[-1].shape[-1]), np.float32)
+        self.q = np.empty(n, np.float32)
+        self.ready = np.zeros(-(-n // CACHE_CHUNK), dtype=bool)
+
+    def take(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(features, target values) of the rows ``index`` (any shape), computing the chunks
+        not computed yet."""
+        for c in np.unique(index // CACHE_CHUNK):
+            if not self.ready[c]:
+                self._compute(int(c))
+        return self.h[index], self.q[index]
+
+    def _compute(self, chunk: int) -> None:
+        rows = slice(chunk * CACHE_CHUNK, min((chunk + 1) * CACHE_CHUNK, len(self.memory)))
+        obs = torch.from_numpy(np.ascontiguousarray(self.memory.obs[rows], np.float32))[None]
+        nxt = torch.from_numpy(np.ascontiguousarray(self.memory.next_obs[rows], np.float32))
+        with torch.no_grad():
+            self.h[rows] = _last_hidden(self.hidden, obs)[0].numpy()
+            self.q[rows] = forward(self.target, nxt[None]).amax(dim=2)[0].numpy()
+        self.ready[chunk] = True
+
+
+def network_groups(hidden: Params, target: Params) -> list[int]:
+    """For each agent of a batch, the index of the first agent whose hidden layers and
+    target network are exactly its own."""
+    first: list[int] = []
+    for i in range(hidden[0].shape[0]):
+        same = next(
+            (
+                j
+                for j in sorted(set(first))
+                if all(torch.equal(p[i], p[j]) for p in (*hidden, *target))
+            ),
+            i,
+        )
+        first.append(same)
+    return first
+
+
 def random_memory(n: int, seed: int, observation: str = "raw") -> Memory:
     """``n`` transitions of a uniformly random policy in the chapter-6 environment."""
     env = PoweredDescentVectorEnv(16, scenario="disturbed", observation=observation)
@@ -144,7 +205,7 @@ def split_network(params: Params) -> tuple[Params, np.ndarray]:
 def _last_hidden(hidden: Params, obs: torch.Tensor) -> torch.Tensor:
     h = obs
     for layer in range(len(hidden) // 2):
-        h = torch.tanh(torch.baddbmm(hidden[2 * layer + 1], h, hidden[2 * layer]))
+        h = linear_tanh(h, hidden[2 * layer], hidden[2 * layer + 1])
     return h
 
 
@@ -170,6 +231,8 @@ class EQLMAgents:
     rngs: list[np.random.Generator]
     symmetric: bool = True
     failed: dict[int, str] = field(default_factory=dict)
+    _groups: list[int] | None = field(default=None, repr=False)
+    _caches: dict[tuple[int, int], MemoryFeatures] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         check_device(self.config.device)
@@ -307,6 +370,72 @@ class EQLMAgents:
             T.scatter_(2, self._on_device(action, torch.int64)[..., None], y[..., None])
         return (H[0], T[0]) if agent is not None else (H, T)
 
+    def _cached_targets(
+        self,
+        recent: tuple[np.ndarray, ...],
+        draws: list[tuple[Memory, np.ndarray]],
+        rows: np.ndarray | None,
+    ) -> tuple[Any, Any]:
+        """:meth:`targets_for` of the recent transitions followed by the memory rows
+        ``draws`` (memory, (A', k) indices), those taken from :class:`MemoryFeatures`."""
+        agents = np.arange(self.n) if rows is None else rows
+        sl: Any = slice(None) if rows is None else rows
+        if not self.on_host and rows is not None:
+            sl = torch.as_tensor(rows, device=self.beta.device)
+        obs, action, reward, next_obs, done = recent
+        dev = self.hidden[0].device
+        with torch.no_grad():
+            h_recent = _last_hidden([p[sl] for p in self.hidden], _host(obs).to(dev))
+            q_next = forward([p[sl] for p in self.target], _host(next_obs).to(dev)).amax(dim=2)
+        h_parts, q_parts = [h_recent.cpu().numpy()], [q_next.cpu().numpy()]
+        actions, rewards, dones = [action], [reward], [done]
+        groups = np.asarray(self._network_groups())[agents]
+        for memory, index in draws:
+            h = np.empty((len(agents), index.shape[1], h_parts[0].shape[2]), np.float32)
+            q = np.empty(index.shape, np.float32)
+            for g in np.unique(groups).tolist():
+                mine = groups == g
+                h[mine], q[mine] = self._memory_features(g, memory).take(index[mine])
+            h_parts.append(h)
+            q_parts.append(q)
+            actions.append(memory.action[index])
+            rewards.append(memory.reward[index])
+            dones.append(memory.done[index])
+        out = np.concatenate(h_parts, axis=1)
+        y_parts = (np.concatenate(x, axis=1) for x in (rewards, dones, q_parts))
+        r, d, q_all = (np.asarray(x, np.float64) for x in y_parts)
+        a = np.concatenate(actions, axis=1).astype(np.int64)
+        if self.on_host:
+            out64 = out.astype(np.float64)
+            H = np.concatenate([out64, np.ones((*out.shape[:2], 1))], axis=2)
+            T = H @ self.beta[sl]
+            y = r + self.config.gamma * (1.0 - d) * q_all
+            np.put_along_axis(T, a[..., None], y[..., None], axis=2)
+            return H, T
+        h_t = self._on_device(out)
+        H_t = torch.cat([h_t, torch.ones_like(h_t[..., :1])], dim=2)
+        T_t = H_t @ self.beta[sl]
+        rd, dd, qd = (self._on_device(x) for x in (r, d, q_all.astype(np.float32)))
+        y_t = rd + self.config.gamma * (1.0 - dd) * qd
+        T_t.scatter_(2, self._on_device(a, torch.int64)[..., None], y_t[..., None])
+        return H_t, T_t
+
+    def _network_groups(self) -> list[int]:
+        if self._groups is None:
+            self._groups = network_groups(self.hidden, self.target)
+        return self._groups
+
+    def _memory_features(self, group: int, memory: Memory) -> MemoryFeatures:
+        key = (group, id(memory))
+        if key not in self._caches:
+            one = slice(group, group + 1)
+            self._caches[key] = MemoryFeatures(
+                memory,
+                [p[one].detach().cpu() for p in self.hidden],
+                [p[one].detach().cpu() for p in self.target],
+            )
+        return self._caches[key]
+
     def update(self, recent: tuple[np.ndarray, ...], active: np.ndarray | None = None) -> None:
         """One EQLM step: recent (A, n_step, ...) + sampled memories.
 
@@ -321,21 +450,18 @@ class EQLMAgents:
         if rows is not None:
             recent = tuple(r[rows] for r in recent)
         rngs = self.rngs if rows is None else [self.rngs[i] for i in rows]
-        parts = [recent]
+        draws = []
         for memory, k in ((self.agent_memory, c.k_agent), (self.random_memory, c.k_random)):
             if k > 0:
-                idx = np.stack([rng.integers(0, len(memory), k) for rng in rngs])
-                parts.append(memory.take(idx))
-        batch = tuple(np.concatenate([p[j] for p in parts], axis=1) for j in range(5))
+                draws.append((memory, np.stack([rng.integers(0, len(memory), k) for rng in rngs])))
+        H, T = self._cached_targets(recent, draws, rows)
         report = UpdateReport({})
         if rows is None:
-            H, T = self.targets_for(batch)
             self.P, self.beta = eqlm_update(
                 self.P, self.beta, H, T, self.symmetric, report, inplace=True
             )
             self.failed.update(report.failed)
             return
-        H, T = self.targets_for(batch, rows=rows)
         at: Any = rows if self.on_host else torch.as_tensor(rows, device=self.beta.device)
         P, beta = eqlm_update(
             _contiguous(self.P[at]),
@@ -348,6 +474,11 @@ class EQLMAgents:
         )
         self.P[at], self.beta[at] = P, beta
         self.failed.update({int(rows[i]): why for i, why in report.failed.items()})
+
+
+def _host(obs: np.ndarray) -> torch.Tensor:
+    """Host observations as the float32 tensor the networks read."""
+    return torch.from_numpy(np.ascontiguousarray(obs, np.float32))
 
 
 def _contiguous(x: Any) -> Any:

@@ -1,8 +1,8 @@
 """K Q-networks as one set of batched weights (one slice of every tensor per seed).
 
 A network is a list of (weight, bias) pairs with weight (K, n_in, n_out) and bias
-(K, 1, n_out); the forward pass is ``baddbmm`` per layer, so seed k's numbers depend only
-on seed k's slice (on CPU ``bmm`` gives bitwise-identical rows for K = 1 and K = 8).
+(K, 1, n_out); each layer is one batched product (:mod:`agents.kernels`), one product per
+slice, so seed k's numbers depend only on seed k's slice (the same bits for K = 1 and 8).
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from agents.kernels import linear, linear_tanh, matmul
 
 Params = list[torch.Tensor]  # [W1, b1, W2, b2, ...]
 
@@ -35,31 +37,25 @@ def init_params(layer_sizes: Sequence[int], rngs: Sequence[np.random.Generator])
 
 
 def forward(params: Params, x: torch.Tensor) -> torch.Tensor:
-    """Q-values (K, n, n_actions) for observations x (K, n, n_obs); tanh hidden layers."""
+    """Q-values (K, n, n_actions) for observations x (K, n, n_obs); tanh hidden layers
+    (:mod:`agents.kernels`' products and tanh)."""
     h = x
     last = len(params) // 2 - 1
-    for layer in range(last + 1):
-        h = torch.baddbmm(params[2 * layer + 1], h, params[2 * layer])
-        if layer < last:
-            h = torch.tanh(h)
-    return h
+    for layer in range(last):
+        h = linear_tanh(h, params[2 * layer], params[2 * layer + 1])
+    return linear(h, params[2 * last], params[2 * last + 1])
 
 
 def forward_train(params: Params, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-    """:func:`forward`'s Q-values, and every layer's input ``[x, h1, ...]`` for :func:`backward`.
-
-    The same operations as :func:`forward` (``tanh_`` runs tanh's kernel in place), so the
-    Q-values are bit for bit those of :func:`forward`.
-    """
+    """:func:`forward`'s Q-values, and every layer's input ``[x, h1, ...]`` for :func:`backward`
+    (the same operations, so the Q-values are bit for bit those of :func:`forward`)."""
     inputs = [x]
     h = x
     last = len(params) // 2 - 1
-    for layer in range(last + 1):
-        h = torch.baddbmm(params[2 * layer + 1], h, params[2 * layer])
-        if layer < last:
-            h = h.tanh_()
-            inputs.append(h)
-    return h, inputs
+    for layer in range(last):
+        h = linear_tanh(h, params[2 * layer], params[2 * layer + 1])
+        inputs.append(h)
+    return linear(h, params[2 * last], params[2 * last + 1]), inputs
 
 
 def backward(
@@ -68,18 +64,18 @@ def backward(
     """Write d loss / d params into ``grads`` (tensors shaped like ``params``), given
     d loss / d Q-values ``grad_q`` and :func:`forward_train`'s ``inputs``.
 
-    These are autograd's own formulas for ``baddbmm`` and ``tanh`` (torch's
-    derivatives.yaml: the bias gradient summed over the broadcast rows, the weight gradient
-    ``h^T g``, the input gradient ``g W^T``, then ``tanh_backward``), called in the same
-    form, so on CPU the gradients are bit for bit those of ``loss.backward()`` (tested),
-    without building a graph.
+    Autograd's formulas for a layer ``h W + b`` and tanh (torch's derivatives.yaml: the
+    bias gradient summed over the rows, the weight gradient ``h^T g``, the input gradient
+    ``g W^T``, then ``tanh_backward``, (1 - y^2) g), without building a graph; the products
+    are :func:`agents.kernels.matmul`'s. ``tests/agents/test_kernels.py`` checks the step
+    against a float64 autograd reference.
     """
     g = grad_q
     for layer in range(len(params) // 2 - 1, -1, -1):
         torch.sum(g, dim=[1], keepdim=True, out=grads[2 * layer + 1])
-        torch.bmm(inputs[layer].transpose(1, 2), g, out=grads[2 * layer])
+        matmul(inputs[layer].transpose(1, 2), g, out=grads[2 * layer])
         if layer > 0:
-            g_h = g.bmm(params[2 * layer].transpose(1, 2))
+            g_h = matmul(g, params[2 * layer].transpose(1, 2))
             g = torch.ops.aten.tanh_backward(g_h, inputs[layer])
 
 

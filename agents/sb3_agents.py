@@ -168,7 +168,9 @@ def ppo_model(config: PPOConfig, env_config: EnvConfig, seed: int) -> Any:
     from stable_baselines3 import PPO
 
     c = config
-    act = torch.nn.Tanh if c.activation == "tanh" else torch.nn.ReLU
+    from agents.kernels import Tanh
+
+    act = Tanh if c.activation == "tanh" else torch.nn.ReLU
     return PPO(
         "MlpPolicy",
         _vec_env(c, env_config, seed),
@@ -221,6 +223,7 @@ def dqn_model(config: SB3DQNConfig, env_config: EnvConfig, seed: int) -> Any:
         verbose=0,
         policy_kwargs={
             "net_arch": list(c.hidden),
+            # torch's own tanh: this is SB3's DQN as SB3 computes it, the benchmarks' reference.
             "activation_fn": torch.nn.Tanh,
             "optimizer_class": torch.optim.RMSprop,
             "optimizer_kwargs": {"alpha": 0.9, "eps": 1e-7},

@@ -61,6 +61,10 @@ PORTABLE_ENV: dict[str, str] = {
     "ONEDNN_MAX_CPU_ISA": "AVX2",
     # OpenBLAS's kernels (numpy's and SciPy's float64 products and linear algebra).
     "OPENBLAS_CORETYPE": "Haswell",
+    # ... in one thread: OpenBLAS splits a large product among its threads in a way that
+    # changes its rounding, so the bits would depend on the machine's number of cores.
+    # The platform's parallelism is one process per task; its products are small.
+    "OPENBLAS_NUM_THREADS": "1",
 }
 """The variables that make the portable level, and their values."""
 

@@ -3,9 +3,10 @@ resumes to the numbers that version produced without the interruption.
 
 The fixture (tests/data/dqn_checkpoint_v1) was made at commit 866fcf4 by its
 ``make_fixture.py``: a run interrupted after 137 steps, and the same run uninterrupted.
-The checkpoint was written at an AVX-512 CPU's native level; ``expected.pt`` is the old
-code's own resumption of it at the portable level (``lander.numerics``), which a run must
-match bit for bit.
+The checkpoint was written at an AVX-512 CPU's native level. ``expected.pt`` was the old
+code's own resumption of it at the portable level (``lander.numerics``); since the kernels
+of ``agents/kernels.py`` changed the numbers (once, on purpose) it is today's code's
+(``make_fixture.py --expected-only``), which a run must match bit for bit.
 """
 
 from __future__ import annotations

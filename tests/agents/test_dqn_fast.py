@@ -1,11 +1,13 @@
-"""The fast DQN step (issue 17) trains to the numbers of the code before it, bit for bit.
+"""The DQN step trains to the fixture's numbers bit for bit.
 
 The fixture (tests/data/dqn_regression_v1) was made at commit 3578ef2 by its
-``make_fixture.py``, before the step was made faster: episode rows and hashes of the final
-networks and optimiser state for several cases, and a checkpoint that code wrote. Its one
-set of numbers (``expected.json``) is the old code's at the portable arithmetic level
-(``lander.numerics``), which the suite runs at on any x86-64 CPU with AVX2: a run must
-match it bit for bit.
+``make_fixture.py``, before issue 17 made the step faster: episode rows and hashes of the
+final networks and optimiser state for several cases, and a checkpoint that code wrote.
+Issue 17's hand-written step matched it bit for bit. The kernels of ``agents/kernels.py``
+(numpy's products and tanh) changed the numbers on purpose, once: ``expected.json`` was
+rebased then (``make_fixture.py --expected-only``, today's code), so it now holds that
+code's numbers at the portable arithmetic level (``lander.numerics``), which the suite runs
+at on any x86-64 CPU with AVX2. The checkpoint is still the one the code of 3578ef2 wrote.
 """
 
 from __future__ import annotations

@@ -138,8 +138,20 @@ def test_apply_sets_every_variable_of_the_level_on_a_bare_environment() -> None:
         "MKL_CBWR": "AVX2",
         "ONEDNN_MAX_CPU_ISA": "AVX2",
         "OPENBLAS_CORETYPE": "Haswell",
+        "OPENBLAS_NUM_THREADS": "1",
     }
     assert applied.kept == () and applied.error is None
+
+
+@needs_portable
+def test_openblas_computes_in_one_thread_at_the_level() -> None:
+    """Its split of a product among threads changes the rounding (measured: a 32 x 300 x
+    200 float32 product on 1 and 2 threads differs), so the bits would follow the cores."""
+    import numpy  # noqa: F401  (its OpenBLAS)
+    from threadpoolctl import threadpool_info
+
+    counts = {i["num_threads"] for i in threadpool_info() if i["internal_api"] == "openblas"}
+    assert counts == {1}
 
 
 @needs_portable

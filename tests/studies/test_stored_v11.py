@@ -2,9 +2,10 @@
 
 tests/data/stored_v11/ holds a TPE study and an eqlm-grid, each stopped part-way by a
 SIGKILLed driver, as the version of issue #11 (commit 866fcf4) stored them, and
-``expected.json``: what that version's stores held once the *old* code had finished them
-at the portable arithmetic level (``lander.numerics``), the level this suite runs at
-(README.md there says how every file was made). Each test copies one store, resumes it
+``expected.json``: what the stores held once finished at the portable arithmetic level
+(``lander.numerics``), the level this suite runs at: by the *old* code at first, and by
+today's code since the kernels of ``agents/kernels.py`` changed the numbers on purpose (one
+rebase; README.md there says how every file was made). Each test copies one store, resumes it
 with today's ``lander sweep`` as a user types it, and reads every number back through
 Optuna's and MLflow's public APIs only, so that the engine may be rewritten freely as long
 as stored data stay readable and resume the same way.

@@ -18,6 +18,10 @@ writes ``expected.pt``: that checkpoint resumed by the old code. The committed
 level's (before the level existed: then named ``expected.avx2-amd-epyc.pt``).
 The code of 866fcf4 run at the portable level on an AMD EPYC of family 26 with
 AVX-512 (2026-12-24) wrote the same numbers bit for bit.
+
+Rebased once since: the kernels of ``agents/kernels.py`` change the numbers on purpose, so
+``expected.pt`` was made again with ``--expected-only`` by today's code, in its own
+checkout, on that AMD EPYC. ``checkpoint.pt`` is still the one the Xeon wrote.
 """
 
 from __future__ import annotations

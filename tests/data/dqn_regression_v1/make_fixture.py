@@ -22,6 +22,12 @@ The committed ``expected.json`` was made so on an AVX2 AMD EPYC, whose own kerne
 portable level's (before the level existed: then named ``expected.avx2-amd-epyc.json``).
 The code of 3578ef2 run at the portable level on an AMD EPYC of family 26 with
 AVX-512 (2026-12-24) wrote the same numbers bit for bit.
+
+Rebased once since: the kernels of ``agents/kernels.py`` (numpy's products and tanh on the
+CPU) change the numbers on purpose, so ``expected.json`` was made again with
+``--expected-only`` by today's code, in its own checkout (``lander numerics -- python
+tests/data/dqn_regression_v1/make_fixture.py --expected-only``), on that AMD EPYC.
+``demos.npz`` and ``checkpoint.pt`` are still 3578ef2's.
 """
 
 from __future__ import annotations

@@ -204,12 +204,13 @@ def finish(old: Path, case: str, where: Path | None) -> dict[str, Any]:
     return read(case, root)
 
 
-def expected_only(old: Path) -> int:
+def expected_only(old: Path, rebase: bool = False) -> int:
     """Finish the committed partial stores twice each with the old code and write
     ``expected.json``: the partial stores were written at an AVX-512 Xeon's own kernels,
     and the suite holds today's code to what the old code makes of them at the portable
-    level."""
-    expected: dict[str, Any] = {"made_by": _versions(old)}
+    level. ``rebase``: OLD is a copy of today's code, at a commit that changed the numbers
+    on purpose; the ``final``s become what it makes of the same partial stores."""
+    expected: dict[str, Any] = {"made_by": _versions(old, rebase)}
     for case in ("tpe", "grid"):
         shutil.rmtree(PLACE / case, ignore_errors=True)
         shutil.copytree(HERE / case, PLACE / case)
@@ -225,16 +226,16 @@ def expected_only(old: Path) -> int:
 
 def main(argv: list[str]) -> int:
     """``OLD [--finish-only]``: make the partial stores (unless told to reuse those here),
-    then finish each three times and write ``expected.json``. ``OLD --expected-only``:
-    see :func:`expected_only`. Either runs at the portable arithmetic level only
+    then finish each three times and write ``expected.json``. ``OLD --expected-only`` and
+    ``TODAY --rebase``: see :func:`expected_only`. Either runs at the portable arithmetic level only
     (``lander numerics -- python tests/data/stored_v11/make_fixture.py OLD ...``): the old
     code's commands and their Ray workers inherit its variables."""
     old = Path(argv[0]).resolve()
     check_old_code(old)
     if os.environ.get("NPY_ENABLE_CPU_FEATURES") != "X86_V3":
         raise SystemExit("run at the portable level: lander numerics -- python " + __file__)
-    if argv[1:2] == ["--expected-only"]:
-        return expected_only(old)
+    if argv[1:2] in (["--expected-only"], ["--rebase"]):
+        return expected_only(old, rebase=argv[1] == "--rebase")
     if "--finish-only" not in argv:
         fresh(PLACE)
         make_tpe(old)
@@ -264,14 +265,14 @@ def main(argv: list[str]) -> int:
     return 0
 
 
-def _versions(old: Path) -> dict[str, str]:
+def _versions(old: Path, rebase: bool = False) -> dict[str, str]:
     import mlflow
     import optuna
     import ray
     import torch
 
     return {
-        "code": f"git archive 866fcf4 ({old})",
+        "code": f"today's code, rebased ({old})" if rebase else f"git archive 866fcf4 ({old})",
         "optuna": optuna.__version__,
         "mlflow": mlflow.__version__,
         "ray": ray.__version__,
