@@ -195,6 +195,7 @@ def apply(environ: MutableMapping[str, str] | None = None) -> Applied:
         applied = Applied(mode, unavailable=why, numpy_first=numpy_first)
     else:
         kept: list[str] = []
+        set_now = False
         for key, value in PORTABLE_ENV.items():
             other = _EXCLUSIVE.get(key)
             if key in env or (other is not None and other in env):
@@ -202,6 +203,9 @@ def apply(environ: MutableMapping[str, str] | None = None) -> Applied:
                     kept.append(key if key in env else str(other))
             else:
                 env[key] = value
+                set_now = True
+        if not set_now and not kept:  # the environment held the level before they loaded
+            numpy_first = torch_first = False
         applied = Applied(mode, tuple(kept), numpy_first=numpy_first)
     applied = replace(applied, error=error, torch_first=torch_first)
     if environ is None:
