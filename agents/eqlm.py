@@ -12,6 +12,18 @@ everything but P in float64: ``EQLMConfig.precision``) and updated in the gain f
     P'    = P - G S G^T = P - W^T W      (symmetric downdate, W = L^-1 H P, S = L L^T)
 
 which is algebraically the literal update (K P H^T = G, K P = P - G H P) at O(N^2 k).
+
+Eq. 6.5's A0^+ = beta_0 (H^T T)^+ has rank m (the outputs, 27 against N = 301): P = U V^T
+with U = beta_0 and V^T = (H^T T)^+, both N x m. The update keeps that form with V fixed,
+since P' = (I - G H) P = (U - G H U) V^T, and with Z = S^-T H V (S = (H U)(H V)^T + I)
+the gain is G = U Z^T, so
+
+    U'    = U (I_m - Z^T H U)
+    beta' = beta + U Z^T (T - H beta)
+
+at O(N m k) instead of O(N^2 k), with no N x N matrix at all (:class:`LowRankP`,
+:func:`eqlm_update_low_rank`): the same P in exact arithmetic, about a seventh of the
+arithmetic of the general form at the thesis's sizes.
 Every function takes an optional leading agent dimension and treats agents independently:
 an agent whose S is not positive definite, or whose inputs are not finite, is reported
 and left unchanged, never allowed to corrupt the others.
@@ -214,12 +226,68 @@ def init_regularised(H: Array, T: Array, gamma_bar: float = 1e-3) -> tuple[Array
 
 
 def init_thesis(beta0: Array, H: Array, T: Array, rcond: float = 1e-10) -> Array:
-    """Eq. 6.5: A0^+ = beta_0 (H^T T)^+ (keeps the pretrained beta_0).
+    """Eq. 6.5: A0^+ = beta_0 (H^T T)^+ (keeps the pretrained beta_0), as an N x N matrix
+    (:func:`init_thesis_low_rank` gives its two factors).
 
     Raises:
         EQLMError: when H^T T is degenerate (rank below m) for some agent, naming it.
     """
     (beta0, H, T), single = _batched(*(np.asarray(x, np.float64) for x in (beta0, H, T)))
+    P0 = beta0 @ _pinv_HtT(H, T, rcond)
+    return P0[0] if single else P0
+
+
+@dataclass
+class LowRankP:
+    """P = U V^T for a batch of agents, U and V (A, N, m) float64, C-contiguous (the
+    module docstring). Indexing by agents gives (copies of) their factors."""
+
+    U: Array
+    V: Array
+
+    def full(self) -> Array:
+        """P itself, (A, N, N)."""
+        return self.U @ np.swapaxes(self.V, 1, 2)
+
+    def __getitem__(self, index: Any) -> LowRankP:
+        return LowRankP(np.ascontiguousarray(self.U[index]), np.ascontiguousarray(self.V[index]))
+
+    def __setitem__(self, index: Any, value: LowRankP) -> None:
+        self.U[index], self.V[index] = value.U, value.V
+
+    def __len__(self) -> int:
+        return int(self.U.shape[0])
+
+    def repeat(self, n: int) -> LowRankP:
+        """Each agent's factors ``n`` times over, agent by agent (``np.repeat``)."""
+        return LowRankP(
+            np.ascontiguousarray(np.repeat(self.U, n, axis=0)),
+            np.ascontiguousarray(np.repeat(self.V, n, axis=0)),
+        )
+
+
+def repeat_agents(P: Any, n: int) -> Any:
+    """Each agent's P ``n`` times over (an array or a :class:`LowRankP`)."""
+    if isinstance(P, LowRankP):
+        return P.repeat(n)
+    return np.ascontiguousarray(np.repeat(P, n, axis=0))
+
+
+def init_thesis_low_rank(beta0: Array, H: Array, T: Array, rcond: float = 1e-10) -> LowRankP:
+    """Eq. 6.5's A0^+ as its factors, U = beta_0 and V^T = (H^T T)^+ (batched: a single
+    agent's arrays get a leading agent dimension of 1).
+
+    Raises:
+        EQLMError: when H^T T is degenerate (rank below m) for some agent, naming it.
+    """
+    (beta0, H, T), _ = _batched(*(np.asarray(x, np.float64) for x in (beta0, H, T)))
+    Vt = _pinv_HtT(H, T, rcond)  # (b, m, N)
+    # U is a copy: the caller's beta_0 is usually the agents' beta, which updates apart.
+    return LowRankP(np.array(beta0, order="C"), np.ascontiguousarray(np.swapaxes(Vt, 1, 2)))
+
+
+def _pinv_HtT(H: Array, T: Array, rcond: float) -> Array:
+    """(H^T T)^+ of a batch, refusing a degenerate one (rank below m), naming the agent."""
     HtT = np.swapaxes(H, 1, 2) @ T  # (b, N, m)
     m = HtT.shape[2]
     sv = np.linalg.svd(HtT, compute_uv=False)  # (b, m)
@@ -230,15 +298,53 @@ def init_thesis(beta0: Array, H: Array, T: Array, rcond: float = 1e-10) -> Array
             f"agents {bad.tolist()}: H^T T has rank {np.atleast_1d(ranks)[bad].tolist()} "
             f"< m = {m}; the thesis initialisation needs a non-degenerate batch"
         )
-    P0 = beta0 @ np.linalg.pinv(HtT, rcond=rcond)
-    return P0[0] if single else P0
+    return np.asarray(np.linalg.pinv(HtT, rcond=rcond), np.float64)
+
+
+def eqlm_update_low_rank(
+    P: LowRankP, beta: Array, H: Array, T: Array, report: UpdateReport | None = None
+) -> None:
+    """One EQLM update of agents whose P = U V^T (the module docstring), in place: U and
+    beta change, V never does. Agents with non-finite inputs or a singular S are reported
+    and left unchanged. numpy arrays on the CPU, float64."""
+    U, V, B = (torch.from_numpy(x) for x in (P.U, P.V, beta))
+    Ht, Tt = (torch.from_numpy(np.asarray(x, np.float64)) for x in (H, T))
+    if U.shape != V.shape or B.shape[:2] != U.shape[:2] or Ht.shape[2] != U.shape[1]:
+        raise EQLMError(
+            f"shapes do not match: U {tuple(U.shape)}, V {tuple(V.shape)}, beta "
+            f"{tuple(B.shape)}, H {tuple(Ht.shape)}; expected U, V (.., N, m), beta (.., N, m), "
+            "H (.., k, N)"
+        )
+    k = Ht.shape[1]
+    finite = torch.isfinite(Ht).flatten(1).all(1) & torch.isfinite(Tt).flatten(1).all(1)
+    eye = torch.eye(k, dtype=torch.float64)
+    HU, HV = Ht @ U, Ht @ V  # (b, k, m)
+    S = HU @ HV.transpose(1, 2) + eye
+    Z, info = torch.linalg.solve_ex(S.transpose(1, 2), HV)  # S^T Z = H V
+    ok = (finite & (info == 0))[:, None, None]
+    Zt = torch.where(ok, Z, 0.0).transpose(1, 2)  # (b, m, k); 0 leaves an agent as it was
+    residual = torch.where(ok, Tt - Ht @ B, 0.0)
+    step = torch.where(ok, Zt @ HU, 0.0)  # (b, m, m); a NaN row must not reach U
+    B.baddbmm_(U, Zt @ residual)  # beta + U Z^T (T - H beta), with U before its update
+    U.copy_(U - U @ step)
+    if report is not None:
+        for i in torch.nonzero(~ok.flatten()).flatten().tolist():
+            report.failed[i] = (
+                "non-finite features or targets"
+                if not bool(finite[i])
+                else "H P H^T + I is singular"
+            )
 
 
 __all__ = [
     "EQLMError",
+    "LowRankP",
     "UpdateReport",
     "eqlm_update",
     "eqlm_update_literal",
+    "eqlm_update_low_rank",
     "init_regularised",
     "init_thesis",
+    "init_thesis_low_rank",
+    "repeat_agents",
 ]

@@ -21,7 +21,14 @@ import torch
 from pydantic import model_validator
 
 from agents.config import AgentConfig, AgentConfigError
-from agents.eqlm import UpdateReport, eqlm_update, init_regularised, init_thesis
+from agents.eqlm import (
+    LowRankP,
+    UpdateReport,
+    eqlm_update,
+    eqlm_update_low_rank,
+    init_regularised,
+    init_thesis_low_rank,
+)
 from agents.evaluate import finish_by_guidance
 from agents.kernels import linear_tanh
 from agents.qnet import Params, forward
@@ -224,7 +231,8 @@ class EQLMAgents:
     beta: Any
     """(A, N, m) float64: a numpy array on the CPU, else a tensor on the device."""
     P: Any
-    """(A, N, N) in ``config.precision``: numpy on the CPU, else a tensor on the device."""
+    """(A, N, N) in ``config.precision``: numpy on the CPU, else a tensor on the device;
+    with ``init = "thesis"`` on the CPU its factors, a :class:`agents.eqlm.LowRankP`."""
     config: EQLMConfig
     agent_memory: Memory
     random_memory: Memory
@@ -276,10 +284,10 @@ class EQLMAgents:
             t_rows.append(t)
         H, T = np.stack(h_rows), np.stack(t_rows)
         if config.init == "regularised":
-            agents.P, agents.beta = init_regularised(H, T, config.gamma_bar)
-        else:
-            agents.P = init_thesis(beta0, H, T)
-        agents.P = np.ascontiguousarray(agents.P)
+            P, agents.beta = init_regularised(H, T, config.gamma_bar)
+            agents.P = np.ascontiguousarray(P)
+        else:  # rank m: kept as its factors (agents.eqlm.LowRankP)
+            agents.P = init_thesis_low_rank(beta0, H, T)
         agents.beta = np.ascontiguousarray(agents.beta)
         agents.place()
         return agents
@@ -288,9 +296,10 @@ class EQLMAgents:
         """Cast P to the configured precision and move the networks, beta and P to the
         configured device (on the CPU, beta and P stay numpy arrays)."""
         c = self.config
-        self.P = np.ascontiguousarray(
-            self.P, np.float32 if c.precision == "float32" else np.float64
-        )
+        if not isinstance(self.P, LowRankP):
+            self.P = np.ascontiguousarray(
+                self.P, np.float32 if c.precision == "float32" else np.float64
+            )
         if c.device != "cpu":
             self.to_device(c.device)
 
@@ -300,7 +309,8 @@ class EQLMAgents:
         for checking it without an accelerator)."""
         dev = torch.device(device)
         work = torch.float32 if dev.type == "mps" else torch.float64  # MPS has no float64
-        P = torch.as_tensor(self.P)
+        # The factored P's update is the host's; a device takes the general form's N x N P.
+        P = torch.as_tensor(self.P.full() if isinstance(self.P, LowRankP) else self.P)
         self.hidden = [p.to(dev) for p in self.hidden]
         self.target = [p.to(dev) for p in self.target]
         self.P = (P.to(work) if P.dtype == torch.float64 else P).to(dev).contiguous()
@@ -456,6 +466,17 @@ class EQLMAgents:
                 draws.append((memory, np.stack([rng.integers(0, len(memory), k) for rng in rngs])))
         H, T = self._cached_targets(recent, draws, rows)
         report = UpdateReport({})
+        if isinstance(self.P, LowRankP):
+            if rows is None:
+                eqlm_update_low_rank(self.P, self.beta, H, T, report)
+            else:
+                P, beta = self.P[rows], np.ascontiguousarray(self.beta[rows])
+                eqlm_update_low_rank(P, beta, H, T, report)
+                self.P[rows], self.beta[rows] = P, beta
+            self.failed.update(
+                {int(i if rows is None else rows[i]): why for i, why in report.failed.items()}
+            )
+            return
         if rows is None:
             self.P, self.beta = eqlm_update(
                 self.P, self.beta, H, T, self.symmetric, report, inplace=True

@@ -7,10 +7,17 @@ transitions per update, m = 27 actions, one thread (one core); float64, and floa
 (``EQLMConfig.precision``) measured in the same run. The drift summary: beta and P of a
 float32 P against float64 after the same updates (open loop: the same H and T for both;
 the closed-loop drift over whole grid cells is benchmarks/eqlm_float32_drift.py).
+
+The factored form of an Eq. 6.5 agent (``agents.eqlm.eqlm_update_low_rank``, P = U V^T of
+rank m) is timed for one agent and per agent in batches of 8, 64 and 512, beside the
+general form it replaces (``eqlm_update(..., symmetric=False)`` on the full P) for one
+agent and 8: ``low_rank_ms``, ``low_rank_b{8,64,512}_ms_per_agent``, ``general_ms``,
+``general_b8_ms_per_agent``.
 """
 
 from __future__ import annotations
 
+import functools
 import statistics
 import time
 from collections.abc import Callable
@@ -20,7 +27,13 @@ import numpy as np
 import torch
 from _common import machine, parser, write_json
 
-from agents.eqlm import eqlm_update, eqlm_update_literal, init_regularised
+from agents.eqlm import (
+    eqlm_update,
+    eqlm_update_literal,
+    eqlm_update_low_rank,
+    init_regularised,
+    init_thesis_low_rank,
+)
 from agents.eqlm_agent import features, random_memory, split_network
 from agents.qnet import init_params
 
@@ -65,6 +78,31 @@ def drift(updates: int) -> dict[str, Any]:
     }
 
 
+def low_rank_timings(repeats: int, quick: bool) -> dict[str, float]:
+    """ms per agent of the factored update (batches of 1, 8, 64, 512) and of the general
+    form on the full P (1 and 8 agents), Eq. 6.5 agents on random features."""
+    out: dict[str, float] = {}
+    rng = np.random.default_rng(2)
+    for batch in (1, 8, 64, 512):
+        beta0 = rng.normal(size=(batch, N, M)) * 0.1
+        H0 = np.tanh(rng.normal(size=(batch, 1000, N)))
+        low = init_thesis_low_rank(beta0, H0, rng.normal(size=(batch, 1000, M)))
+        beta = beta0.copy()
+        H = np.tanh(rng.normal(size=(batch, K, N)))
+        T = rng.normal(size=(batch, K, M))
+        inner = max(1, 200 // batch)
+        ms = median_ms(functools.partial(eqlm_update_low_rank, low, beta, H, T), repeats, inner)
+        out["low_rank_ms" if batch == 1 else f"low_rank_b{batch}_ms_per_agent"] = ms / batch
+        if batch <= 8:
+            P, b = np.ascontiguousarray(low.full()), beta0.copy()
+            full = functools.partial(eqlm_update, P, b, H, T, symmetric=False, inplace=True)
+            general = median_ms(full, repeats, 20)
+            out["general_ms" if batch == 1 else f"general_b{batch}_ms_per_agent"] = general / batch
+        if quick and batch >= 64:
+            break
+    return out
+
+
 def median_ms(fn: Callable[[], object], repeats: int, inner: int) -> float:
     times = []
     for _ in range(repeats):
@@ -105,6 +143,7 @@ def main() -> None:
     )
     literal = median_ms(lambda: eqlm_update_literal(P, beta, H, T), repeats, 5)
     results: dict[str, Any] = {
+        **low_rank_timings(repeats, args.quick),
         "machine": machine(),
         "repeats": repeats,
         "gain_ms": gain,

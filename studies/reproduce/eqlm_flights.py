@@ -142,6 +142,7 @@ def fly_changed(
     """The chosen agent, forked into one agent per entry of ``forks`` (its update stream),
     trained online for ``n_ep`` episodes of the changed environment (0: not at all, and
     tested without updates, the offline-updated agent), then tested there."""
+    from agents.eqlm import repeat_agents
     from agents.eqlm_agent import EQLMAgents, run_online
 
     agents, env = _agent(grid, uri, run_id, replay, cell)
@@ -150,7 +151,7 @@ def fly_changed(
         [p.repeat(n, *([1] * (p.dim() - 1))) for p in agents.hidden],
         [p.repeat(n, *([1] * (p.dim() - 1))) for p in agents.target],
         np.ascontiguousarray(np.repeat(agents.beta, n, axis=0)),
-        np.ascontiguousarray(np.repeat(agents.P, n, axis=0)),
+        repeat_agents(agents.P, n),
         agents.config,
         agents.agent_memory,
         agents.random_memory,
