@@ -21,6 +21,7 @@ from cli import (
     export,
     numerics,
     pareto,
+    progress,
     report,
     reproduce,
     rollout,
@@ -158,6 +159,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _quiet_library_logs()
     try:
         arithmetic.check()
+        progress.plain_every_s()  # a bad LANDER_PROGRESS_EVERY_S: refused before any work
         return int(args.func(args))
     except USER_ERRORS as exc:
         print(f"lander {args.command}: error: {_one_line(exc)}", file=sys.stderr)

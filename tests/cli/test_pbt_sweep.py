@@ -241,6 +241,7 @@ def test_a_stopped_and_a_killed_population_resume_to_the_uninterrupted_end(tmp_p
     and losses (perturbations synchronous after a restore, and drawn as they would have
     been)."""
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local Ray
+    env["LANDER_PROGRESS_EVERY_S"] = "0"  # a bar line per report, off a terminal too
     root = tmp_path / "runs"
     base = (
         TINY.replace("population = 2", "population = 3").replace(

@@ -10,6 +10,7 @@ import pytest
 from cli.sweep import Bars
 from studies.kind import Progress
 from studies.reproduce.result import RunContext
+from tests.cli.helpers import run_main
 
 
 def test_a_finished_phase_closes_its_bar_at_once(capsys: pytest.CaptureFixture[str]) -> None:
@@ -54,3 +55,26 @@ def test_off_a_terminal_a_bar_is_a_few_plain_lines(capsys: pytest.CaptureFixture
     lines = shown.splitlines()
     assert len(lines) == 2 and shown.endswith("\n"), lines
     assert lines[0].startswith("sweep:   0%") and lines[1].startswith("sweep: 100%")
+
+
+def test_the_environment_sets_how_often_a_plain_line_comes(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """LANDER_PROGRESS_EVERY_S=0: a line per report; a value that is no number of seconds is
+    refused in one line by the command that would draw the bar."""
+    monkeypatch.setenv("LANDER_PROGRESS_EVERY_S", "0")
+    bars = Bars()
+    for done in range(11):
+        bars(Progress("sweep", done, 10, "trial"))
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) >= 11 and any(line.startswith("sweep:  50%") for line in lines), lines
+    monkeypatch.setenv("LANDER_PROGRESS_EVERY_S", "soon")
+    out = tmp_path / "run"
+    result = run_main(
+        ["train", "--preset", "untuned", "--episodes", "1", "--out", str(out)], capsys
+    )
+    assert result.code == 2
+    assert result.err.strip().splitlines()[-1] == (
+        "lander train: error: LANDER_PROGRESS_EVERY_S='soon'; allowed: a number of seconds >= 0"
+    )
+    assert not out.exists()  # refused before anything was written
