@@ -38,6 +38,8 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from agents.kernels import matmul
+
 Array = NDArray[np.float64]
 _DTYPES = (torch.float64, torch.float32)
 
@@ -72,6 +74,14 @@ def _check(P: Any, beta: Any, H: Any, T: Any) -> None:
             f"shapes do not match: P {P.shape}, beta {beta.shape}, H {H.shape}, T {T.shape}; "
             "expected P (.., N, N), beta (.., N, m), H (.., k, N), T (.., k, m)"
         )
+
+
+def _all_finite(x: torch.Tensor) -> torch.Tensor:
+    """Per agent (leading dimension), whether every element of ``x`` is finite: numpy's
+    kernel on the CPU (torch's float64 ``isfinite`` is about 10x slower there)."""
+    if x.device.type == "cpu":
+        return torch.from_numpy(np.isfinite(x.numpy()).reshape(x.shape[0], -1).all(axis=1))
+    return torch.isfinite(x).flatten(1).all(1)
 
 
 def eqlm_update_literal(P: Array, beta: Array, H: Array, T: Array) -> tuple[Array, Array]:
@@ -160,7 +170,7 @@ def eqlm_update(
     if not symmetric and Pt.dtype != Bt.dtype:
         raise EQLMError("a float32 P needs the symmetric downdate (symmetric=True)")
     k = Ht.shape[1]
-    finite = torch.isfinite(Ht).flatten(1).all(1) & torch.isfinite(Tt).flatten(1).all(1)
+    finite = _all_finite(Ht) & _all_finite(Tt)
     eye = torch.eye(k, dtype=Bt.dtype, device=Bt.device)
     # The N x N products run in P's dtype; the k x N results go on in beta's (a no-op
     # when both are float64).
@@ -316,17 +326,19 @@ def eqlm_update_low_rank(
             "H (.., k, N)"
         )
     k = Ht.shape[1]
-    finite = torch.isfinite(Ht).flatten(1).all(1) & torch.isfinite(Tt).flatten(1).all(1)
+    finite = _all_finite(Ht) & _all_finite(Tt)
     eye = torch.eye(k, dtype=torch.float64)
-    HU, HV = Ht @ U, Ht @ V  # (b, k, m)
-    S = HU @ HV.transpose(1, 2) + eye
+    # The products are numpy's (agents.kernels.matmul: OpenBLAS, one per agent), about
+    # twice torch's at these small sizes.
+    HU, HV = matmul(Ht, U), matmul(Ht, V)  # (b, k, m)
+    S = matmul(HU, HV.transpose(1, 2)) + eye
     Z, info = torch.linalg.solve_ex(S.transpose(1, 2), HV)  # S^T Z = H V
     ok = (finite & (info == 0))[:, None, None]
     Zt = torch.where(ok, Z, 0.0).transpose(1, 2)  # (b, m, k); 0 leaves an agent as it was
-    residual = torch.where(ok, Tt - Ht @ B, 0.0)
-    step = torch.where(ok, Zt @ HU, 0.0)  # (b, m, m); a NaN row must not reach U
-    B.baddbmm_(U, Zt @ residual)  # beta + U Z^T (T - H beta), with U before its update
-    U.copy_(U - U @ step)
+    residual = torch.where(ok, Tt - matmul(Ht, B), 0.0)
+    step = torch.where(ok, matmul(Zt, HU), 0.0)  # (b, m, m); a NaN row must not reach U
+    B += matmul(U, matmul(Zt, residual))  # beta + U Z^T (T - H beta), U before its update
+    U -= matmul(U, step)
     if report is not None:
         for i in torch.nonzero(~ok.flatten()).flatten().tolist():
             report.failed[i] = (
