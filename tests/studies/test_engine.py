@@ -265,10 +265,14 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     try:
         while time.time() < deadline:
             time.sleep(2.0)
-            if not (tmp_path / "optuna.db").exists():
+            if proc.poll() is not None:
+                break
+            # Not before the driver's bar: the driver has made the storage's schema by then
+            # (opening a fresh SQLite storage while it writes the schema races with it).
+            if "sweep:" not in (tmp_path / "driver.log").read_text():
                 continue
             try:
-                watcher = watcher or open_storage(storage)
+                watcher = watcher or open_storage(storage, create=False)
                 study = optuna.load_study(study_name="killme", storage=watcher)
                 trials = study.get_trials(deepcopy=False)
             except Exception:
