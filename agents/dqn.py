@@ -38,7 +38,7 @@ import torch
 from agents.config import AgentConfigError, DQNConfig
 from agents.qnet import FlatRMSprop, Params, backward, forward, forward_train, init_params
 from agents.replay import Batch, DemoMemory, ReplayMemory
-from lander.config import EnvConfig
+from lander.config import EnvConfig, stored_env
 from lander.core import TERMINAL_KEYS
 from lander.demo_file import Demonstrations
 from lander.vector import PoweredDescentVectorEnv
@@ -474,7 +474,7 @@ _RNGS = _Codec(lambda gens: [g.bit_generator.state for g in gens], _load_rng_sta
 #: from them before the rest is loaded.
 _INIT_FIELDS: dict[str, _Codec] = {
     "config": _Codec(lambda c: c.to_dict(), lambda _, s: DQNConfig.from_dict(s)),
-    "env_config": _Codec(lambda c: c.to_dict(), lambda _, s: EnvConfig.from_dict(s)),
+    "env_config": _Codec(lambda c: c.to_dict(), lambda _, s: stored_env(s)),
     "seeds": _VALUE,
     "n_episodes": _VALUE,
 }

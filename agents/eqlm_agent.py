@@ -12,7 +12,7 @@ arrays, as the stored grids were computed).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
 import numpy as np
@@ -201,6 +201,12 @@ def random_memory(n: int, seed: int, observation: str = "raw") -> Memory:
     return Memory(*cat)
 
 
+def combined_memory(*memories: Memory) -> Memory:
+    """One memory of the transitions of ``memories``, in that order (§6.3.2's
+    D_agent/demo: the agent's own transitions, then the demonstrations)."""
+    return Memory(*(np.concatenate([getattr(m, f.name) for m in memories]) for f in fields(Memory)))
+
+
 def split_network(params: Params) -> tuple[Params, np.ndarray]:
     """Hidden layers (frozen, on the host) and the output layer as beta (A, N3 + 1, m),
     bias last."""
@@ -235,6 +241,7 @@ class EQLMAgents:
     with ``init = "thesis"`` on the CPU its factors, a :class:`agents.eqlm.LowRankP`."""
     config: EQLMConfig
     agent_memory: Memory
+    """The memory the online updates draw their ``k_agent`` samples from."""
     random_memory: Memory
     rngs: list[np.random.Generator]
     symmetric: bool = True
@@ -256,8 +263,14 @@ class EQLMAgents:
         demo_memory: Memory,
         init_seeds: list[int],
         update_seeds: list[int],
+        update_memory: Memory | None = None,
     ) -> EQLMAgents:
-        """Initialise A agents from A pretrained networks (batched like the DQN's)."""
+        """Initialise A agents from A pretrained networks (batched like the DQN's).
+
+        The initialisation batch draws from ``agent_memory``, ``random_memory`` and
+        ``demo_memory`` alike (§6.2.2); the online updates draw their ``k_agent`` samples
+        from ``update_memory`` (None: ``agent_memory``), which §6.3.2 makes the agent's
+        memory and the demonstrations together (:func:`combined_memory`)."""
         hidden, beta0 = split_network(params)
         target = [p.detach().cpu() for p in target]  # the init batch is built on the host
         agents = cls(
@@ -289,6 +302,8 @@ class EQLMAgents:
         else:  # rank m: kept as its factors (agents.eqlm.LowRankP)
             agents.P = init_thesis_low_rank(beta0, H, T)
         agents.beta = np.ascontiguousarray(agents.beta)
+        if update_memory is not None:
+            agents.agent_memory = update_memory
         agents.place()
         return agents
 
@@ -592,6 +607,7 @@ __all__ = [
     "agent_test_tables",
     "available_devices",
     "check_device",
+    "combined_memory",
     "features",
     "landing_seed",
     "random_memory",

@@ -23,7 +23,7 @@ from agents.config import DQNConfig
 from agents.dqn import CheckpointError
 from agents.population_program import Program
 from agents.population_types import Member, PopulationBounds
-from lander.config import EnvConfig
+from lander.config import stored_env
 from lander.demo_file import Demonstrations
 from lander.vocabulary import CHECKPOINT_FILE, PREVIOUS_CHECKPOINT_FILE
 
@@ -100,7 +100,7 @@ def from_state(
     bounds = state["bounds"]
     trainer = cls(
         [Member(DQNConfig.from_dict(m["config"]), tuple(m["seeds"])) for m in state["members"]],
-        EnvConfig.from_dict(state["env_config"]),
+        stored_env(state["env_config"]),
         state["n_episodes"],
         demos,
         bounds=PopulationBounds(**{**bounds, "hidden": tuple(bounds["hidden"])}),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping
 from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field, model_validator
@@ -26,6 +27,7 @@ from lander.configmodel import (
     as_tuple,
     require,
 )
+from lander.vocabulary import THESIS_DEFINITIONS_SCHEME
 
 Vec3 = tuple[float, float, float]
 
@@ -38,6 +40,10 @@ TABLE_A1_COEFFS = (
     (-6.153e-2, 1.459e-6, 4.399e-8),
     (-6.796e-2, 1.582e-5, 0.0),
 )
+#: Where Eq. A.1 was fitted: the box of the 33 initial states of the optimal trajectories
+#: (x 1-2 km, y -1 to 1 km, 2.4 km up) and the pad, x widened to +-2 km (inward there).
+#: Outside it the fit turns outward (y beyond about +-1.17 km, z above 4.3 km).
+TABLE_A1_BOUNDS_M = ((-2000.0, 2000.0), (-1000.0, 1000.0), (0.0, 2400.0))
 InitDistribution = Literal["uniform", "normal"]
 
 #: Thrust magnitude limit of chapter 5 (Table 5.1), newtons.
@@ -154,6 +160,11 @@ class EnvConfig(ConfigModel):
         float, Field(ge=0, lt=90, allow_inf_nan=False), Allowed("a number in [0, 90)")
     ] = 0.0
     """Glideslope limit of the success condition, degrees above the horizontal."""
+    gs_floor_m: NonNegative = 15.0
+    """Lowest altitude whose states the glideslope of Eq. 4.5 ranges over: the minimum is
+    taken over the states t = 0 .. T-1 at or above it (docs/decisions.md, "The glideslope's
+    floor"). 0 takes every state, Eq. 4.5 as written; the default is the aim altitude of
+    v_targ (15 m), below which the target velocity is vertical."""
     tau1_s: Positive = 20.0
     tau2_s: Positive = 100.0
     target_altitude_m: Finite = 15.0
@@ -177,6 +188,19 @@ class EnvConfig(ConfigModel):
         Allowed("three non-empty sequences of finite numbers (x, y, z), each (c_1, c_2, ...)"),
     ] = TABLE_A1_COEFFS
     """Per axis x, y, z: (c_1, c_2, c_3, ...) of v_targ_i = sum_d c_d r_i^d (no constant)."""
+    target_velocity_bounds_m: Annotated[
+        tuple[
+            tuple[_FiniteItem, _FiniteItem],
+            tuple[_FiniteItem, _FiniteItem],
+            tuple[_FiniteItem, _FiniteItem],
+        ]
+        | None,
+        BeforeValidator(_coeffs),
+        Allowed("None or three (low, high) pairs of finite numbers (x, y, z), low < high"),
+    ] = None
+    """Per axis x, y, z: the (low, high) range of r_i the polynomial is evaluated over; a
+    position outside it takes the value at the nearer end (docs/decisions.md, "Appendix A's
+    target velocity, bounded"). None: unbounded."""
 
     # --- observations and termination ---
     observation: ObservationType = "shaped"
@@ -207,6 +231,13 @@ class EnvConfig(ConfigModel):
             self.init_mass_high_kg,
             f">= init_mass_low_kg = {self.init_mass_low_kg}",
         )
+        for axis, pair in zip("xyz", self.target_velocity_bounds_m or (), strict=False):
+            require(
+                pair[0] < pair[1],
+                "target_velocity_bounds_m",
+                self.target_velocity_bounds_m,
+                f"a low below its high on every axis ({axis}: {pair[0]} >= {pair[1]})",
+            )
         if self.tz_mid_n is not None:
             require(
                 0 < self.tz_mid_n < self.tz_max_n,
@@ -307,6 +338,7 @@ SCENARIOS["appendix-a"] = {
     "tz_max_n": 13_000.0,
     "target_velocity_profile": "polynomial",
     "target_velocity_coeffs": TABLE_A1_COEFFS,
+    "target_velocity_bounds_m": TABLE_A1_BOUNDS_M,
 }
 
 #: §A.3: the fixed initial state of the Appendix A test episodes (disturbances only).
@@ -319,6 +351,25 @@ APPENDIX_A_TEST_STATE = {
     "init_mass_mean_kg": 2000.0,
     "init_mass_std_kg": 0.0,
 }
+
+
+#: The fields added with scheme 4 (:data:`lander.vocabulary.THESIS_DEFINITIONS_SCHEME`),
+#: at the values that give an earlier environment's numbers.
+BEFORE_THESIS_DEFINITIONS: dict[str, Any] = {"gs_floor_m": 0.0, "target_velocity_bounds_m": None}
+
+
+def stored_env(data: Mapping[str, Any], scheme: int | None = None) -> EnvConfig:
+    """The environment of a stored record (``EnvConfig.to_dict`` form).
+
+    A record written before a field existed lacks it and takes the value that reproduces
+    it (:data:`BEFORE_THESIS_DEFINITIONS`); so does the environment of an experiment of a
+    ``scheme`` before the thesis's definitions, whose tasks today's code rebuilds from its
+    spec with today's defaults, so that a stored study resumes to its own numbers.
+    """
+    old = scheme is not None and scheme < THESIS_DEFINITIONS_SCHEME
+    return EnvConfig.from_dict(
+        {**BEFORE_THESIS_DEFINITIONS, **data, **(BEFORE_THESIS_DEFINITIONS if old else {})}
+    )
 
 
 def make_config(scenario: str = "nominal", **overrides: Any) -> EnvConfig:
@@ -339,11 +390,14 @@ def make_config(scenario: str = "nominal", **overrides: Any) -> EnvConfig:
 
 __all__ = [
     "APPENDIX_A_TEST_STATE",
+    "BEFORE_THESIS_DEFINITIONS",
     "RHO_2_N",
     "SCENARIOS",
+    "TABLE_A1_BOUNDS_M",
     "TABLE_A1_COEFFS",
     "TMAX_XY_CH5_N",
     "ConfigError",
     "EnvConfig",
     "make_config",
+    "stored_env",
 ]

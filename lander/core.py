@@ -19,6 +19,8 @@ from numpy.typing import NDArray
 from lander.config import EnvConfig
 from lander.dynamics import sample_disturbance, sample_initial_state, step_dynamics
 from lander.reward import (
+    NO_GLIDESLOPE_DEG,
+    floored_glideslope_deg,
     glideslope_deg,
     norm3,
     norm_xy,
@@ -49,6 +51,8 @@ TERMINAL_KEYS = (
     SUCCESS,
     "min_glideslope_deg",
     "glideslope_ok",
+    "min_glideslope_all_deg",
+    "glideslope_ok_all",
     "truncated",
     "episode_return",
     "episode_steps",
@@ -83,6 +87,9 @@ class DescentBatch:
         self.v0_norm = np.zeros(batch)
         self.steps = np.zeros(batch, dtype=np.int64)
         self.min_glideslope = np.zeros(batch)
+        """Eq. 4.5 over the states at or above ``gs_floor_m`` (the success test's)."""
+        self.min_glideslope_all = np.zeros(batch)
+        """Eq. 4.5 over every state t < T (as written), recorded beside it."""
         self.episode_return = np.zeros(batch)
         self.disturbance = np.zeros((batch, c.max_steps, 3))
         self.rngs: list[np.random.Generator | None] = [None] * batch
@@ -126,7 +133,9 @@ class DescentBatch:
         self.v0_norm[rows_arr] = np.sqrt(np.sum(self.velocity[rows_arr] ** 2, axis=1))
         self.steps[rows_arr] = 0
         self.episode_return[rows_arr] = 0.0
-        self.min_glideslope[rows_arr] = glideslope_deg(self.position[rows_arr])
+        start = self.position[rows_arr]
+        self.min_glideslope[rows_arr] = floored_glideslope_deg(start, c.gs_floor_m)
+        self.min_glideslope_all[rows_arr] = glideslope_deg(start)
 
     def observe(self) -> NDArray[np.float32]:
         v_targ, t_go = target_velocity(self.position, self.velocity, self.v0_norm, self.config)
@@ -170,10 +179,14 @@ class DescentBatch:
         self.episode_return += reward
         # Eq. 4.5 ranges over t = 0 .. T-1: the final state of an episode is excluded.
         done = terminated | truncated
-        glideslope = np.minimum(self.min_glideslope, glideslope_deg(self.position))
+        angle = glideslope_deg(self.position)
+        floored = np.where(self.position[:, 2] >= c.gs_floor_m, angle, NO_GLIDESLOPE_DEG)
+        glideslope = np.minimum(self.min_glideslope, floored)
+        every = np.minimum(self.min_glideslope_all, angle)
         if done.any():
             glideslope = np.where(done, self.min_glideslope, glideslope)
-        self.min_glideslope = glideslope
+            every = np.where(done, self.min_glideslope_all, every)
+        self.min_glideslope, self.min_glideslope_all = glideslope, every
         obs = observe(self.position, self.velocity, self.mass, v_targ, t_go, c)
         return StepOutput(obs, reward, terminated, truncated, success, thrust, disturbance)
 
@@ -193,6 +206,8 @@ class DescentBatch:
             SUCCESS: out.success.copy(),
             "min_glideslope_deg": self.min_glideslope.copy(),
             GLIDESLOPE_OK: self.min_glideslope >= c.gs_lim_deg,
+            "min_glideslope_all_deg": self.min_glideslope_all.copy(),
+            "glideslope_ok_all": self.min_glideslope_all >= c.gs_lim_deg,
             "truncated": out.truncated.copy(),
             "episode_return": self.episode_return.copy(),
             "episode_steps": self.steps.copy(),

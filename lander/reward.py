@@ -51,7 +51,9 @@ def target_velocity(
     r_hat_norm = np.maximum(norm3(r_hat), c.norm_eps)
     t_go = r_hat_norm / np.maximum(norm3(v_hat), c.norm_eps)  # Eq. 4.8
     if c.target_velocity_profile == "polynomial":
-        return polynomial_target_velocity(position, c.target_velocity_coeffs), t_go
+        bounds = c.target_velocity_bounds_m
+        r = position if bounds is None else np.clip(position, *np.asarray(bounds).T)
+        return polynomial_target_velocity(r, c.target_velocity_coeffs), t_go
     tau = np.where(high, c.tau1_s, c.tau2_s)  # Eq. 4.11
     scale = (np.exp(-t_go / tau) - 1.0) * (v0_norm / r_hat_norm)  # Eq. 4.6
     return r_hat * scale[:, None], t_go
@@ -85,6 +87,15 @@ def _offsets(config: EnvConfig) -> tuple[Array, Array, Array]:
 def glideslope_deg(position: Array) -> Array:
     """Glideslope angle atan(r_z / ||r_xy||) in degrees; 90 directly above the target."""
     return np.degrees(np.arctan2(position[:, 2], norm_xy(position)))
+
+
+NO_GLIDESLOPE_DEG = 90.0
+"""The glideslope of a state below the floor: the largest angle, so that it never binds."""
+
+
+def floored_glideslope_deg(position: Array, floor_m: float) -> Array:
+    """:func:`glideslope_deg` of the states at or above ``floor_m``, 90 below it."""
+    return np.where(position[:, 2] >= floor_m, glideslope_deg(position), NO_GLIDESLOPE_DEG)
 
 
 def success_condition(

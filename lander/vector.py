@@ -195,6 +195,7 @@ class PoweredDescentVectorEnv(VectorEnv[NDArray[np.float32], Any, Any]):
         "v0_norm",
         "steps",
         "min_glideslope",
+        "min_glideslope_all",
         "episode_return",
         "disturbance",
     )
@@ -209,6 +210,8 @@ class PoweredDescentVectorEnv(VectorEnv[NDArray[np.float32], Any, Any]):
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a :meth:`get_state` snapshot taken from an env of the same shape."""
+        # A snapshot from before the glideslope's floor holds the literal minimum only.
+        state = {"min_glideslope_all": state["min_glideslope"], **state}
         for k in self._SIM_ARRAYS:
             getattr(self.sim, k)[...] = np.asarray(state[k])
         self._obs[...] = np.asarray(state["obs"])

@@ -105,10 +105,17 @@ RUN_CELL = "cell"
 #: The convention of everything new. 2: seeds derived through ``SeedSequence``; 3: an
 #: EQLM agent stops updating when its own episodes end, so that a cell's numbers do not
 #: depend on the cells that share its batch (stored scheme-1 and -2 grids keep updating
-#: every agent until the batch ends, and resume to the numbers they were written with).
-SCHEME = 3
+#: every agent until the batch ends, and resume to the numbers they were written with);
+#: 4: the thesis's definitions of §6.3.2 and Eq. 4.5 (below).
+SCHEME = 4
 ISOLATED_AGENTS_SCHEME = 3
 """The first scheme whose EQLM agents update only while they fly their own episodes."""
+THESIS_DEFINITIONS_SCHEME = 4
+"""The first scheme whose EQLM agents draw their k_agent online samples from the agent's
+memory and the demonstrations together (§6.3.2), and whose environments take the
+glideslope over the states above ``EnvConfig.gs_floor_m`` and bound Appendix A's target
+velocity to its fit (``EnvConfig.target_velocity_bounds_m``). Studies stored earlier
+resume with their own definitions."""
 
 
 def stored_scheme(tags: dict[str, str] | None) -> int:

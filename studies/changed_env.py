@@ -60,7 +60,7 @@ def online_rows(
 
     g = GridSpec.model_validate(grid)
     client = MlflowClient(tracking_uri)
-    agents, env = build_agents(g, client, run_id, replay_seed, seeds, changed)
+    agents, env = build_agents(g, client, run_id, replay_seed, seeds, changed, scheme)
     if n_ep > 0:
         run_online(agents, env, n_ep, [s.train_env for s in seeds], scheme=scheme)
     test = run_online(
@@ -83,11 +83,11 @@ def open_loop_rows(
     tracking_uri: str, run_id: str, changed: dict[str, Any], test_episodes: int
 ) -> list[dict[str, Any]]:
     """The full open-loop optimal trajectories in the changed environment (one row)."""
-    from lander.config import EnvConfig
+    from lander.config import stored_env
     from lander.guidance.terminal import open_loop_baseline
 
     state = load_pretrained(MlflowClient(tracking_uri), run_id)
-    env = EnvConfig.from_dict(state["env"]).replace(**changed)
+    env = stored_env(state["env"]).replace(**changed)
     base = open_loop_baseline(test_episodes, env.replace(handover_altitude_m=None), seed=0)
     optimal = base[base["status"] == "optimal"].assign(success=lambda f: f["success"].astype(float))
     return [{"mode": "open_loop", "n_ep": 0, "seed": 0, **summarise(optimal)}]

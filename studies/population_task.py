@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 from agents.population_types import Layout, Member, PopulationBounds
 from agents.registry import TrainOutput, kind_of
 from agents.search_space import extreme_points
-from lander.config import EnvConfig
+from lander.config import EnvConfig, stored_env
 from lander.demo_file import load_demonstrations
 from studies.worker import SeedTask, SeedTaskResult, record_seeds
 
@@ -91,7 +91,7 @@ def train_population(task: PopulationTask) -> list[SeedTaskResult]:
             on_host = dataclasses.replace(result, params=[p.detach().cpu() for p in result.params])
             outputs[i] = kind.checkpoints.output(_Trained(on_host))
     return [
-        record_seeds(member, kind, EnvConfig.from_dict(member.env), outputs[i], started, t0)
+        record_seeds(member, kind, stored_env(member.env, member.scheme), outputs[i], started, t0)
         for i, member in enumerate(task.members)
     ]
 
@@ -105,7 +105,8 @@ def _by_environment(members: list[SeedTask]) -> list[tuple[EnvConfig, list[int]]
     groups: dict[str, list[int]] = {}
     for i, member in enumerate(members):
         groups.setdefault(json.dumps(member.env, sort_keys=True), []).append(i)
-    return [(EnvConfig.from_dict(members[g[0]].env), g) for g in groups.values()]
+    first = [members[g[0]] for g in groups.values()]
+    return [(stored_env(m.env, m.scheme), g) for m, g in zip(first, groups.values(), strict=True)]
 
 
 def population_bounds(spec: StudySpec) -> PopulationBounds:

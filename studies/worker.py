@@ -26,7 +26,7 @@ from mlflow.tracking import MlflowClient
 
 from agents.registry import Checkpoints, TrainOutput, kind_of
 from lander import numerics
-from lander.config import EnvConfig
+from lander.config import EnvConfig, stored_env
 from lander.demo_file import load_demonstrations
 from lander.vocabulary import (
     CURVE_COLUMNS,
@@ -191,7 +191,7 @@ def setup_task(task: SeedTask) -> tuple[Any, Any, EnvConfig, Any]:
     torch.set_num_threads(task.threads)
     kind = kind_of(task.preset)
     agent = kind.config_from_dict(task.agent)
-    env = EnvConfig.from_dict(task.env)
+    env = stored_env(task.env, task.scheme)  # a stored study's own definitions
     demos = load_demonstrations(task.demos) if task.demos else None
     return kind, agent, env, demos
 

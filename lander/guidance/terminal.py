@@ -24,7 +24,7 @@ from lander.dynamics import (
 )
 from lander.guidance.problem import GuidanceConfig, Trajectory
 from lander.guidance.search import solve_min_fuel
-from lander.reward import glideslope_deg
+from lander.reward import floored_glideslope_deg, glideslope_deg
 from lander.vocabulary import FUEL, GLIDESLOPE_OK, SUCCESS, XY_POSITION, XY_VELOCITY, Z_VELOCITY
 
 Array = NDArray[np.float64]
@@ -71,9 +71,13 @@ def _land(
     traj: Trajectory, config: EnvConfig, rng: np.random.Generator, offset_xy: Array
 ) -> dict[str, Any]:
     r, v, fuel, landed = fly_to_touchdown(traj, config, _disturbance_for(traj, config, rng))
-    r = r + np.array([offset_xy[0], offset_xy[1], 0.0])
+    shift = np.array([offset_xy[0], offset_xy[1], 0.0])
+    r = r + shift
     c = config
-    min_gs = float(glideslope_deg(traj.position[:-1]).min())
+    # The planned states t < T, about the pad (a hand-over's plan lands below its start).
+    states = traj.position[:-1] + shift
+    min_gs = float(floored_glideslope_deg(states, c.gs_floor_m).min())
+    min_gs_all = float(glideslope_deg(states).min())
     return {
         XY_POSITION: float(math.hypot(r[0], r[1])),
         XY_VELOCITY: float(math.hypot(v[0], v[1])),
@@ -83,6 +87,8 @@ def _land(
         SUCCESS: bool(landed and np.linalg.norm(r) < c.r_lim_m and np.linalg.norm(v) < c.v_lim_mps),
         "min_glideslope_deg": min_gs,
         GLIDESLOPE_OK: min_gs >= c.gs_lim_deg - 1e-6,
+        "min_glideslope_all_deg": min_gs_all,
+        "glideslope_ok_all": min_gs_all >= c.gs_lim_deg - 1e-6,
         "status": traj.status,
     }
 
@@ -127,6 +133,8 @@ def terminal_descent(
             SUCCESS: False,
             "min_glideslope_deg": math.nan,
             GLIDESLOPE_OK: False,
+            "min_glideslope_all_deg": math.nan,
+            "glideslope_ok_all": False,
             "status": traj.status,
         }
     return _land(traj, config, rng, np.asarray(position[:2], dtype=np.float64))

@@ -35,6 +35,7 @@ from lander.vocabulary import (
     TAG_PRETRAIN_RUN,
     TAG_SEED,
     TEST_PREFIX,
+    THESIS_DEFINITIONS_SCHEME,
 )
 from studies.eqlm_grid import GridSpec, summarise
 from studies.kinds.eqlm_seeds import AgentSeeds
@@ -126,14 +127,18 @@ def build_agents(
     replay_seed: int,
     seeds: list[AgentSeeds],
     env_overrides: dict[str, Any] | None = None,
+    scheme: int = SCHEME,
 ) -> tuple[Any, Any]:
     """EQLM agents (one per entry of ``seeds``) of one stored pretraining run, and their
-    env; ``replay_seed`` seeds the random-policy replay memory."""
-    from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, random_memory
-    from lander.config import EnvConfig
+    env; ``replay_seed`` seeds the random-policy replay memory. Under the grid's
+    ``scheme`` from :data:`~lander.vocabulary.THESIS_DEFINITIONS_SCHEME` the online updates
+    draw their ``k_agent`` samples from the agent's memory and the demonstrations together
+    (§6.3.2); earlier grids drew them from the agent's memory alone."""
+    from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, combined_memory, random_memory
+    from lander.config import stored_env
 
     state = load_pretrained(client, pretrain_run_id)
-    env = EnvConfig.from_dict(state["env"])
+    env = stored_env(state["env"])
     if env_overrides:
         env = env.replace(**env_overrides)
     rep = state["replay"]
@@ -166,6 +171,7 @@ def build_agents(
         gamma_bar=e.gamma_bar,
         n_init=e.n_init,
     )
+    combined = scheme >= THESIS_DEFINITIONS_SCHEME and demo_mem is not agent_mem
     agents = EQLMAgents.from_pretrained(
         params,
         target,
@@ -175,6 +181,7 @@ def build_agents(
         demo_mem,
         init_seeds=[s.init for s in seeds],
         update_seeds=[s.update for s in seeds],
+        update_memory=combined_memory(agent_mem, demo_mem) if combined else None,
     )
     return agents, env
 
@@ -199,7 +206,7 @@ def cells_task(
     torch.set_num_threads(g.threads_per_task)
     client = MlflowClient(tracking_uri)
     seeds = [s for *_, s in cells]
-    agents, env = build_agents(g, client, pretrain_run_id, replay_seed, seeds)
+    agents, env = build_agents(g, client, pretrain_run_id, replay_seed, seeds, scheme=scheme)
     run_online(agents, env, g.eqlm_episodes, [s.train_env for s in seeds], scheme=scheme)
     test = run_online(agents, env, g.test_episodes, [s.test_env for s in seeds], scheme=scheme)
     ts = int(time.time() * 1000)

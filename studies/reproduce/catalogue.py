@@ -452,10 +452,12 @@ CATALOGUE: dict[str, Entry] = {
                 (fixed("weight-change runs", (("runs", 2), ("updates", 10)), 5),),
             ),
             {"": RULES["none"]},
+            after=("6.2",),
             notes=(
                 "EQLM against RMSprop at 1e-5 and 1e-4 on the output layer alone, from the "
                 "Eq. 6.5 start (the thesis's) and the Eq. 2.32 start (the project's default).",
-                "A fixed computation: no Ray, MLflow or stores; the curves go to a PNG.",
+                "Starts from the pretrained networks of Table 6.2's grid at the same scale "
+                "(run first if not stored); the curves go to a PNG.",
             ),
         ),
         Entry(

@@ -87,12 +87,17 @@ def run_table_5_2(context: RunContext) -> Reproduction:
         Measured(
             "below_glideslope_limit",
             {"count": sum(r.terminal["min_glideslope_deg"] < gs for r in ok)},
-            "ours: every state",
+            f"ours: states above {env.gs_floor_m:g} m (the success test's)",
+        ),
+        Measured(
+            "below_glideslope_limit",
+            {"count": sum(r.terminal["min_glideslope_all_deg"] < gs for r in ok)},
+            "ours: every state (Eq. 4.5 as written)",
         ),
         Measured(
             "below_glideslope_limit",
             {"count": sum(r.min_glideslope_before_last_deg < gs for r in ok)},
-            "ours: without the last state before touchdown",
+            "ours: every state but the last before touchdown",
         ),
     ]
     notes = (

@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from lander import numerics
-from lander.vocabulary import TAG_KIND, TEST_FILE, derive_seed
+from lander.vocabulary import SCHEME, TAG_KIND, TEST_FILE, derive_seed
 from studies.changed_env import ChangedEnvKind
 from studies.eqlm_grid import GridSpec
 from studies.kind import Outcome, Progress, Unit, UnitKind
@@ -58,8 +58,11 @@ def fresh_seed(*path: int) -> int:
 # ------------------------------------------------------------------ units (Ray tasks)
 
 
-def _agent(grid: dict[str, Any], uri: str, run_id: str, replay: int, cell: AgentSeeds) -> Any:
-    """The grid's agent of ``cell`` after its online training episodes, and its env."""
+def _agent(
+    grid: dict[str, Any], uri: str, run_id: str, replay: int, cell: AgentSeeds, scheme: int
+) -> Any:
+    """The grid's agent of ``cell`` after its online training episodes, and its env, under
+    the grid's ``scheme``."""
     import torch
     from mlflow.tracking import MlflowClient
 
@@ -68,8 +71,8 @@ def _agent(grid: dict[str, Any], uri: str, run_id: str, replay: int, cell: Agent
 
     g = GridSpec.model_validate(grid)
     torch.set_num_threads(g.threads_per_task)
-    agents, env = build_agents(g, MlflowClient(uri), run_id, replay, [cell])
-    run_online(agents, env, g.eqlm_episodes, [cell.train_env])
+    agents, env = build_agents(g, MlflowClient(uri), run_id, replay, [cell], scheme=scheme)
+    run_online(agents, env, g.eqlm_episodes, [cell.train_env], scheme=scheme)
     return agents, env
 
 
@@ -82,15 +85,17 @@ def fly_chosen(
     test_seed: int,
     episodes: int,
     descent: bool,
+    scheme: int = SCHEME,
 ) -> pd.DataFrame:
     """The chosen agent rebuilt, then ``episodes`` test episodes with online updates
-    (with ``descent``, the optimiser flies the last 10 m of each)."""
+    (with ``descent``, the optimiser flies the last 10 m of each), under the grid's
+    ``scheme``."""
     from agents.eqlm_agent import run_online
 
-    agents, env = _agent(grid, uri, run_id, replay, cell)
+    agents, env = _agent(grid, uri, run_id, replay, cell, scheme)
     if descent:
         env = env.replace(handover_altitude_m=HANDOVER_M)
-    return run_online(agents, env, episodes, [test_seed], terminal_descent=descent)
+    return run_online(agents, env, episodes, [test_seed], terminal_descent=descent, scheme=scheme)
 
 
 def fly_pretrained(uri: str, run_ids: list[str], test_seed: int, episodes: int) -> pd.DataFrame:
@@ -100,7 +105,7 @@ def fly_pretrained(uri: str, run_ids: list[str], test_seed: int, episodes: int) 
     from mlflow.tracking import MlflowClient
 
     from agents.eqlm_agent import EQLMAgents, EQLMConfig, Memory, run_online, split_network
-    from lander.config import EnvConfig
+    from lander.config import stored_env
     from studies.kinds.eqlm_tasks import load_pretrained
 
     torch.set_num_threads(1)
@@ -115,16 +120,16 @@ def fly_pretrained(uri: str, run_ids: list[str], test_seed: int, episodes: int) 
     hidden, beta = split_network(params)
     none = Memory(*(np.zeros(0) for _ in range(5)))
     agents = EQLMAgents(hidden, target, beta, np.zeros(0), EQLMConfig(), none, none, [])
-    env = EnvConfig.from_dict(states[0]["env"])
+    env = stored_env(states[0]["env"])
     return run_online(agents, env, episodes, [test_seed] * len(run_ids), learn=False)
 
 
 def fly_open_loop(env: dict[str, Any], episodes: int, seed: int) -> pd.DataFrame:
     """Full open-loop optimal flights with the env's disturbances (Tables 6.5, 6.8)."""
-    from lander.config import EnvConfig
+    from lander.config import stored_env
     from lander.guidance.terminal import open_loop_baseline
 
-    return open_loop_baseline(episodes, EnvConfig.from_dict(env), seed=seed)
+    return open_loop_baseline(episodes, stored_env(env), seed=seed)
 
 
 def fly_changed(
@@ -138,6 +143,7 @@ def fly_changed(
     n_ep: int,
     episodes: int,
     descent: bool,
+    scheme: int = SCHEME,
 ) -> pd.DataFrame:
     """The chosen agent, forked into one agent per entry of ``forks`` (its update stream),
     trained online for ``n_ep`` episodes of the changed environment (0: not at all, and
@@ -145,7 +151,7 @@ def fly_changed(
     from agents.eqlm import repeat_agents
     from agents.eqlm_agent import EQLMAgents, run_online
 
-    agents, env = _agent(grid, uri, run_id, replay, cell)
+    agents, env = _agent(grid, uri, run_id, replay, cell, scheme)
     n = len(forks)
     fork = EQLMAgents(
         [p.repeat(n, *([1] * (p.dim() - 1))) for p in agents.hidden],
@@ -163,9 +169,11 @@ def fly_changed(
     test_env = env.replace(**changed)
     if n_ep > 0:
         train_env = test_env.replace(handover_altitude_m=None)
-        run_online(fork, train_env, n_ep, [s.train_env for s in forks])
+        run_online(fork, train_env, n_ep, [s.train_env for s in forks], scheme=scheme)
     tests = [s.test_env for s in forks]
-    return run_online(fork, test_env, episodes, tests, learn=n_ep > 0, terminal_descent=descent)
+    return run_online(
+        fork, test_env, episodes, tests, learn=n_ep > 0, terminal_descent=descent, scheme=scheme
+    )
 
 
 # ------------------------------------------------------------- stored flights (kinds)
@@ -303,7 +311,16 @@ class ChangedFlightsKind(_StoredFlights, ChangedEnvKind):
             mode = f"online-{n_ep}" if n_ep else "offline"
             self.flights[f"{self.table}/{mode}/{where}"] = (
                 fly_changed,
-                (*args, cell, forks, changed, n_ep, self.test_episodes, self.terminal_descent),
+                (
+                    *args,
+                    cell,
+                    forks,
+                    changed,
+                    n_ep,
+                    self.test_episodes,
+                    self.terminal_descent,
+                    self.seeds.scheme,
+                ),
             )
         if self.terminal_descent:
             env = pretrained_env(ctx.client, self.run_id)

@@ -237,6 +237,13 @@ def _grid_cells(context: RunContext) -> tuple[Grid, pd.DataFrame]:
     return grid, cells[cells["seed"] < grid.spec.seeds]
 
 
+def pretrained_grid(context: RunContext) -> tuple[Grid, dict[int, str]]:
+    """The Table 6.2 grid of ``context.scale``, run (or resumed), and its pretraining runs
+    by number (Figure 6.10 starts from these networks)."""
+    grid, _ = _grid_cells(context)
+    return grid, grid.pretrain_runs()
+
+
 def _refined(context: RunContext) -> tuple[Grid, tuple[int, int], pd.DataFrame]:
     """Table 6.3's seeds of the chosen pair, run (or resumed) after the grid."""
     from studies.kinds.eqlm_grid import GridKind
@@ -396,15 +403,19 @@ def _flights(context: RunContext, table: str) -> tuple[Grid, Cell, dict[str, pd.
     p, i, s = cell
     seeds, runs, z = grid.seeds(), grid.pretrain_runs(), grid.sizes
     args = (grid.spec.model_dump(), grid.uri, runs[p], seeds.replay_sample(p), seeds.cell(p, i, s))
+    scheme = seeds.scheme
     test = fresh_seed(p, i, s, FRESH)
     where = f"p{p}-i{i}-s{s}"
     flights: dict[str, Flight] = {}
     if table == "6.4":
-        flights[f"eqlm/{where}"] = (fly_chosen, (*args, test, z.test_episodes, False))
+        flights[f"eqlm/{where}"] = (fly_chosen, (*args, test, z.test_episodes, False, scheme))
         ids = [runs[k] for k in sorted(runs)]
         flights[f"pretrained/{where}"] = (fly_pretrained, (grid.uri, ids, test, z.test_episodes))
     else:
-        flights[f"eqlm-descent/{where}"] = (fly_chosen, (*args, test, z.test_episodes, True))
+        flights[f"eqlm-descent/{where}"] = (
+            fly_chosen,
+            (*args, test, z.test_episodes, True, scheme),
+        )
         for k, env in _open_loop_envs(grid, runs[p]).items():
             flights[f"open-loop/{k}"] = (
                 fly_open_loop,
@@ -419,10 +430,10 @@ def _open_loop_envs(grid: Grid, run_id: str) -> dict[int, dict[str, Any]]:
     """The pretraining env started at each initial state of §5.4.1 that the scale flies."""
     from mlflow.tracking import MlflowClient
 
-    from lander.config import EnvConfig
+    from lander.config import stored_env
     from lander.guidance.demos import demo_initial_conditions
 
-    env = EnvConfig.from_dict(pretrained_env(MlflowClient(grid.uri), run_id))
+    env = stored_env(pretrained_env(MlflowClient(grid.uri), run_id))
     ics = demo_initial_conditions()
     chosen = grid.sizes.open_loop_ics or tuple(range(len(ics)))
     out = {}
@@ -483,18 +494,44 @@ def run_table_6_4(context: RunContext) -> Reproduction:
     return Reproduction("6.4", tuple(measured), seeds, f"{n} test episodes per agent", notes)
 
 
-def _rates(frame: pd.DataFrame, column: str, label: str) -> list[Measured]:
-    """§6.3.3's rates, in %: landing under 2 m/s, within 5 m, the glideslope kept."""
+def _rates(frame: pd.DataFrame, column: str, label: str, floor_m: float) -> list[Measured]:
+    """§6.3.3's rates, in %: landing under 2 m/s, within 5 m, the glideslope kept.
+
+    The glideslope counts an episode that reached the ground with its glideslope kept (one
+    still in flight at the time limit has not landed), under the success test's reading
+    (the states above ``floor_m``) and, beside it, Eq. 4.5 as written (every state)."""
     speed = np.hypot(frame[XY_VELOCITY].astype(float), frame[Z_VELOCITY].astype(float))
-    rates = {
-        "speed_under_limit": speed < V_LIM_MPS,
-        "position_under_limit": frame[XY_POSITION].astype(float) < R_LIM_M,
-        "glideslope_satisfied": frame[GLIDESLOPE_OK].astype(bool),
-    }
-    return [
+    landed = frame["landed"].astype(bool)
+    rows = [
         Measured(metric, {"rate": 100.0 * float(np.mean(ok))}, label, column)
-        for metric, ok in rates.items()
+        for metric, ok in (
+            ("speed_under_limit", speed < V_LIM_MPS),
+            ("position_under_limit", frame[XY_POSITION].astype(float) < R_LIM_M),
+            ("glideslope_satisfied", landed & frame[GLIDESLOPE_OK].astype(bool)),
+        )
     ]
+    rows[-1] = Measured(
+        "glideslope_satisfied", rows[-1].values, f"{label}; states above {floor_m:g} m", column
+    )
+    if "glideslope_ok_all" in frame:
+        every = landed & frame["glideslope_ok_all"].astype(bool)
+        rows.append(
+            Measured(
+                "glideslope_satisfied",
+                {"rate": 100.0 * float(np.mean(every))},
+                f"{label}; every state (Eq. 4.5 as written)",
+                column,
+            )
+        )
+    return rows
+
+
+def _floor_m(grid: Grid) -> float:
+    """The glideslope floor of the grid's environment (its success test's reading)."""
+    from lander.config import make_config
+
+    p = grid.spec.pretrain
+    return make_config(p.scenario, **p.env_overrides).gs_floor_m
 
 
 def _open_loop(frames: list[pd.DataFrame]) -> tuple[pd.DataFrame, int]:
@@ -528,7 +565,7 @@ def run_table_6_5(context: RunContext) -> Reproduction:
             if len(loops)
             else []
         ),
-        *_rates(descent, DESCENT, _chosen_label(cell)),
+        *_rates(descent, DESCENT, _chosen_label(cell), _floor_m(grid)),
     ]
     notes = (
         f"The agent of Table 6.4 on the same {z.test_episodes} fresh test episodes, with the "
@@ -637,4 +674,5 @@ __all__ = [
     "chosen_cell",
     "front_of",
     "grid_of",
+    "pretrained_grid",
 ]

@@ -23,6 +23,7 @@ import numpy as np
 
 from lander.numerics import cpu_id
 from studies.reproduce.catalogue import CATALOGUE
+from studies.reproduce.eqlm_tables import pretrained_grid
 from studies.reproduce.result import Reproduction, RunContext, Runner
 from studies.reproduce.table import Claim, FigureComparison, Measured, format_value
 from studies.reproduce.thesis import thesis_data
@@ -329,11 +330,14 @@ def _rmsprop_betas(
         yield beta.detach().numpy().copy()
 
 
-def weight_change_run(run: int, steps: int) -> dict[tuple[str, str], tuple[np.ndarray, ...]]:
+def weight_change_run(
+    run: int, steps: int, network: Params | None = None
+) -> dict[tuple[str, str], tuple[np.ndarray, ...]]:
     """One run of Figure 6.10: every start and method on one network and data stream.
 
-    The run's network (Table 6.1, Glorot) and its random-policy transitions of the
-    chapter-6 environment come from ``[SEED, run]`` alone: 3000 initialise A_0^+, then
+    The run's network is ``network`` (a pretrained Table 6.1 network, batched as one
+    agent), or else Glorot weights from ``[SEED, run]``; its random-policy transitions of
+    the chapter-6 environment come from ``[SEED, run]`` alone: 3000 initialise A_0^+, then
     update t uses transitions 3000 + 40 (t - 1) ... + 40, the same for every method.
 
     It runs on :data:`THREADS` torch threads whatever the caller set: another thread count
@@ -342,15 +346,18 @@ def weight_change_run(run: int, steps: int) -> dict[tuple[str, str], tuple[np.nd
     Returns: (start, method) -> (distances, step sizes), each (steps,).
     """
     with _torch_threads(THREADS):
-        return _weight_change_run(run, steps)
+        return _weight_change_run(run, steps, network)
 
 
-def _weight_change_run(run: int, steps: int) -> dict[tuple[str, str], tuple[np.ndarray, ...]]:
+def _weight_change_run(
+    run: int, steps: int, network: Params | None
+) -> dict[tuple[str, str], tuple[np.ndarray, ...]]:
     from agents.eqlm import init_regularised, init_thesis
     from agents.eqlm_agent import EQLMAgents, EQLMConfig, random_memory, split_network
 
     rng = np.random.default_rng([SEED, run])
-    params = _network(rng)
+    glorot = _network(rng)  # drawn either way: the data's seed follows it
+    params = glorot if network is None else network
     _, k = _batch_sizes()
     memory = random_memory(3 * N_INIT + k * steps, int(rng.integers(2**31)))
     hidden, beta_net = split_network(params)
@@ -388,12 +395,17 @@ def _weight_change_run(run: int, steps: int) -> dict[tuple[str, str], tuple[np.n
 
 
 def weight_change_curves(
-    runs: int, steps: int, done: Callable[[int], None] | None = None
+    runs: int,
+    steps: int,
+    done: Callable[[int], None] | None = None,
+    networks: Sequence[Params] | None = None,
 ) -> dict[tuple[str, str], Curve]:
-    """Figure 6.10's curves: (start, method) -> :class:`Curve` over ``runs`` runs."""
+    """Figure 6.10's curves: (start, method) -> :class:`Curve` over ``runs`` runs; run r
+    starts from ``networks[r % len(networks)]`` where given (pretrained networks)."""
     per_run = []
     for run in range(runs):
-        per_run.append(weight_change_run(run, steps))
+        network = None if not networks else networks[run % len(networks)]
+        per_run.append(weight_change_run(run, steps, network))
         if done is not None:
             done(run + 1)
     return {
@@ -518,20 +530,34 @@ def _write_png(curves: Mapping[tuple[str, str], Curve], path: Path) -> Path:
 
 def run_figure_6_10(context: RunContext) -> FigureReproduction:
     """Figure 6.10 in numbers and words: each clause of the thesis's statement checked."""
+    from mlflow.tracking import MlflowClient
+
+    from studies.kinds.eqlm_tasks import load_pretrained
+
     work = CATALOGUE["6.10"].work[context.scale][0]  # type: ignore[index]
     runs, steps = work.count("runs"), work.count("updates")
+    grid, pretrained = pretrained_grid(context)
+    client = MlflowClient(grid.uri)
+    networks = [
+        [p[None] for p in load_pretrained(client, pretrained[k])["params"]]
+        for k in sorted(pretrained)
+    ]
     curves = weight_change_curves(
-        runs, steps, lambda done: context.report("weight-change runs", done, runs, "run")
+        runs,
+        steps,
+        lambda done: context.report("weight-change runs", done, runs, "run"),
+        networks,
     )
     figure = thesis_data().figure("6.10")
     png = _write_png(curves, context.stores / "figure_6.10.png")
     notes = (
         "||beta_t - beta_0|| after each update, averaged over the runs, as §6.3.4 defines "
         "it; beta is the output layer with its bias row (301 x 27).",
-        "Each run: a Glorot-initialised Table 6.1 network (the thesis started from its "
-        "pretrained agent, which we do not have here) and random-policy transitions of "
-        "the chapter-6 environment (raw state); 3000 initialise A_0^+, then 40 per update, "
-        "the same for every method. EQLM in float64; RMSprop on the output layer alone, on "
+        f"Each run: a pretrained Table 6.1 network, run r starting from pretraining run "
+        f"r mod {len(networks)} of the Table 6.2 grid at this scale (stored there), and "
+        "random-policy transitions of the chapter-6 environment (raw state); 3000 "
+        "initialise A_0^+, then 40 per update, the same for every method. EQLM in "
+        "float64; RMSprop on the output layer alone, on "
         "the DQN's loss (mean squared TD error), rho 0.9, eps 1e-7, float64.",
         "Two starts: Eq. 6.5 keeps the network's beta_0 (the thesis's initialisation); "
         "Eq. 2.32 replaces it by the ridge solution on the 3000 (the project's default, "
@@ -546,7 +572,8 @@ def run_figure_6_10(context: RunContext) -> FigureReproduction:
         "Curves (log scale, mean +- std over the runs): "
         f"{png.relative_to(context.stores.parent.parent)} beside this file, the only file "
         "written besides this one.",
-        "Nothing is trained: no Ray, MLflow or Optuna; rerunning it recomputes it.",
+        "Nothing is trained here beyond the grid's pretraining, which it runs or reads "
+        "back; rerunning it recomputes the curves.",
     )
     budget = (
         f"{runs} runs x {steps} updates of k = 40; {len(STARTS)} starts x (EQLM, RMSprop at "
@@ -559,7 +586,6 @@ def run_figure_6_10(context: RunContext) -> FigureReproduction:
         seeds,
         budget,
         notes,
-        stored=False,
         figure=figure_comparison(curves, figure.statement),
     )
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 from agents.dqn import CHECKPOINT_FIELDS, DQNTrainer
+from lander.config import BEFORE_THESIS_DEFINITIONS
 
 from .fixture_sets import rows_mismatch
 
@@ -52,8 +53,10 @@ def test_a_checkpoint_is_written_in_the_old_layout(tmp_path):
     new = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert list(new) == list(old)  # same keys, same order
     assert set(CHECKPOINT_FIELDS) < set(new)
-    for key in ("config", "env_config", "seeds", "n_episodes", "global_step", "diverged"):
+    for key in ("config", "seeds", "n_episodes", "global_step", "diverged"):
         assert new[key] == old[key], key
+    # The environment gains the fields of scheme 4, at the values of the old definitions.
+    assert new["env_config"] == {**old["env_config"], **BEFORE_THESIS_DEFINITIONS}
     assert new["rows"] == old["rows"] and new["explore_rngs"] == old["explore_rngs"]
     assert new["optimizer"]["state"].keys() == old["optimizer"]["state"].keys()
     assert torch.equal(new["obs"], old["obs"])

@@ -101,7 +101,11 @@ def test_each_table_has_the_thesis_rows_of_the_data_and_ours(
         assert text[0] == ["agent", "quantity", "source", "value"]
         values = [float(r[3]) for r in text[1:] if r[2].startswith("thesis")]
         assert values == [r.value for r in table.text]
-        assert sum(r[2].startswith("ours") for r in text[1:]) == len(table.text)
+        # One row of ours per stated number; the glideslope's also under Eq. 4.5 as written.
+        every = [r for r in text[1:] if r[2].endswith("every state (Eq. 4.5 as written)")]
+        stated = {r.metric for r in table.text}
+        assert len(every) == ("glideslope_satisfied" in stated)
+        assert sum(r[2].startswith("ours") for r in text[1:]) == len(table.text) + len(every)
 
 
 def _runs(out: Path) -> int:

@@ -71,8 +71,13 @@ def test_figure_6_10_at_smoke_scale_checks_each_claim_of_the_thesis(
     assert f"{work.count('runs')} runs x {steps} updates" in written
     assert (out / "stores" / "smoke" / "figure_6.10.png").stat().st_size > 0
     assert "stores/smoke/figure_6.10.png beside this file" in written
-    # a rerun computes it afresh: its wall time is the whole work's, whatever the stores hold
+    # It starts from the smoke grid's pretrained networks, which it ran and stored.
+    runs = CATALOGUE["6.2"].work["smoke"][1].count("pretraining runs")
+    assert f"starting from pretraining run r mod {runs} of the Table 6.2 grid" in written
+    (first,) = [line for line in result.out.splitlines() if line.startswith("- wall time:")]
+    assert first.endswith(" s"), first
+    # a rerun reads the grid back and computes the curves afresh
     again = run_main(["reproduce", "6.10", "--scale", "smoke", "--out", str(out)], capsys)
     assert again.code == 0, again.err
     (wall,) = [line for line in again.out.splitlines() if line.startswith("- wall time:")]
-    assert wall.endswith(" s"), wall
+    assert wall.endswith("read back or continued)"), wall

@@ -72,3 +72,23 @@ def test_unknown_fields_and_scenarios():
         make_config("nominal", tmax_x=1.0)
     with pytest.raises(ConfigError, match="allowed"):
         make_config("moon")
+
+
+def test_a_stored_environment_keeps_the_definitions_it_was_made_with():
+    from lander.config import make_config, stored_env
+
+    today = make_config("appendix-a")
+    assert today.gs_floor_m == 15.0 and today.target_velocity_bounds_m is not None
+    # Written before the fields existed: every state counts, the polynomial is unbounded.
+    old = {
+        k: v
+        for k, v in today.to_dict().items()
+        if k not in ("gs_floor_m", "target_velocity_bounds_m")
+    }
+    read = stored_env(old)
+    assert read.gs_floor_m == 0.0 and read.target_velocity_bounds_m is None
+    # Written since: as written; an experiment of an earlier scheme keeps its own.
+    assert stored_env(today.to_dict()) == today
+    assert stored_env(today.to_dict(), scheme=4) == today
+    earlier = stored_env(today.to_dict(), scheme=3)
+    assert earlier.gs_floor_m == 0.0 and earlier.target_velocity_bounds_m is None

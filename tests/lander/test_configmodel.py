@@ -10,7 +10,14 @@ from pathlib import Path
 import pydantic
 import pytest
 
-from lander.config import SCENARIOS, ConfigError, EnvConfig, make_config
+from lander.config import (
+    BEFORE_THESIS_DEFINITIONS,
+    SCENARIOS,
+    ConfigError,
+    EnvConfig,
+    make_config,
+    stored_env,
+)
 
 STORED = Path(__file__).parents[1] / "data" / "configs_v11"
 
@@ -74,11 +81,16 @@ def test_round_trip_through_json():
 
 def test_dicts_stored_by_the_previous_version_load_to_the_same_environment():
     stored = json.loads((STORED / "envs.json").read_text())
-    wanted = {s: make_config(s) for s in SCENARIOS}
-    wanted["changed+kappa=5,tmax_xy_n=11000"] = make_config("changed", kappa=5, tmax_xy_n=11000)
+    # Written before scheme 4: read as stored records, they keep that code's definitions.
+    old = BEFORE_THESIS_DEFINITIONS
+    wanted = {s: make_config(s, **old) for s in SCENARIOS}
+    wanted["changed+kappa=5,tmax_xy_n=11000"] = make_config(
+        "changed", kappa=5, tmax_xy_n=11000, **old
+    )
     assert set(stored) == set(wanted)
     for name, data in stored.items():
-        c = EnvConfig.from_dict(data)
+        assert not set(old) & set(data)
+        c = stored_env(data)
         assert c == wanted[name], name
         assert c.target_velocity_coeffs == tuple(tuple(a) for a in data["target_velocity_coeffs"])
         assert c.max_thrust_norm_n == math.sqrt(2 * data["tmax_xy_n"] ** 2 + data["tz_max_n"] ** 2)

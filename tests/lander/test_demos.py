@@ -131,7 +131,8 @@ def test_touchdown_option_reproduces_the_flight_to_touchdown(touchdown):
         fuel, v_err, gs = BEFORE[ic]
         assert rec.terminal["fuel_kg"] == pytest.approx(fuel, rel=1e-9), ic
         assert rec.velocity_error_mps == pytest.approx(v_err, rel=1e-9), ic
-        assert rec.terminal["min_glideslope_deg"] == pytest.approx(gs, rel=1e-9), ic
+        # BEFORE holds the glideslope over every state, as it was taken then.
+        assert rec.terminal["min_glideslope_all_deg"] == pytest.approx(gs, rel=1e-9), ic
     assert len(touchdown[20].heuristic_actions) > round(touchdown[20].trajectory.t_f / DT_S) + 100
     assert len(touchdown[2].heuristic_actions) < round(touchdown[2].trajectory.t_f / DT_S)
 
@@ -157,8 +158,12 @@ def test_glideslope_with_and_without_the_last_state_before_touchdown(default):
         states = np.asarray(run["position"])[:-1]  # t = 0 .. T-1; the last is below ground
         angle = np.degrees(np.arctan2(states[:, 2], np.hypot(states[:, 0], states[:, 1])))
         assert 0 < states[-1, 2] < 1.0, ic  # the last state before touchdown: just above
-        assert rec.terminal["min_glideslope_deg"] == pytest.approx(angle.min(), abs=1e-9)
+        assert rec.terminal["min_glideslope_all_deg"] == pytest.approx(angle.min(), abs=1e-9)
         assert rec.min_glideslope_before_last_deg == pytest.approx(angle[:-1].min(), abs=1e-9)
+        # The success test's reading: the states at or above the env's 15 m floor.
+        high = angle[states[:, 2] >= ENV.gs_floor_m]
+        assert ENV.gs_floor_m == 15.0 and len(high) < len(angle)
+        assert rec.terminal["min_glideslope_deg"] == pytest.approx(high.min(), abs=1e-9)
 
 
 def test_t_f_slack_lengthens_the_time_of_flight_by_the_slack():

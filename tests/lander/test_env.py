@@ -120,9 +120,37 @@ def test_minimum_glideslope_excludes_the_final_state():
         positions.append(info["position"])
         if terminated or truncated:
             break
-    angles = [math.degrees(math.atan2(p[2], math.hypot(p[0], p[1]))) for p in positions[:-1]]
-    assert info["terminal"]["min_glideslope_deg"] == pytest.approx(min(angles), rel=1e-12)
-    assert info["terminal"]["glideslope_ok"] == (min(angles) >= 30.0)
+    kept = positions[:-1]
+    angles = [math.degrees(math.atan2(p[2], math.hypot(p[0], p[1]))) for p in kept]
+    floored = [a for a, p in zip(angles, kept, strict=True) if p[2] >= 15.0]
+    assert len(floored) < len(angles)  # the flight went below the 15 m floor
+    assert info["terminal"]["min_glideslope_deg"] == pytest.approx(min(floored), rel=1e-12)
+    assert info["terminal"]["glideslope_ok"] == (min(floored) >= 30.0)
+    assert info["terminal"]["min_glideslope_all_deg"] == pytest.approx(min(angles), rel=1e-12)
+    assert info["terminal"]["glideslope_ok_all"] == (min(angles) >= 30.0)
+
+
+def _land_offset(floor_m):
+    """Descend from 20 m, 2 m sideways of the pad, slowly: the terminal record."""
+    state = {"position": [2.0, 0.0, 20.0], "velocity": [0.0, 0.0, -1.5], "mass": 2000.0}
+    env = PoweredDescentEnv(scenario="demonstrations", gs_floor_m=floor_m)
+    env.reset(seed=0, options={"initial_state": state})
+    mid, top = 13, 14  # no lateral thrust; the middle and the largest vertical level
+    velocity_z = -1.5
+    while True:
+        _, _, terminated, truncated, info = env.step(top if velocity_z < -1.5 else mid)
+        velocity_z = info["velocity"][2]
+        if terminated or truncated:
+            return info["terminal"]
+
+
+def test_a_landing_2_m_off_keeps_the_glideslope_above_the_floor_only():
+    # 2 m sideways: within r_lim (5 m), but under 30 deg below about 1.15 m of altitude.
+    floored, every = _land_offset(15.0), _land_offset(0.0)
+    assert floored["landed"] and every["landed"]
+    assert floored["glideslope_ok"] and not every["glideslope_ok"]
+    assert floored["min_glideslope_all_deg"] == every["min_glideslope_deg"] < 30.0
+    assert floored["min_glideslope_deg"] > 80.0
 
 
 def test_reset_is_reproducible_for_a_seed():

@@ -27,12 +27,35 @@ def test_polynomial_profile_by_hand():
     np.testing.assert_allclose(v[0], [6.0, 4.0, 2.0 + 8.0])
 
 
+def test_the_appendix_a_target_points_home_outside_its_fit_and_is_the_fit_inside():
+    c = make_config("appendix-a")
+    astray = np.array([[0.0, 2000.0, 2500.0], [0.0, -2000.0, 5000.0], [-2500.0, 0.0, 1000.0]])
+    inside = np.array([[1500.0, 800.0, 2000.0], [-150.0, -900.0, 5.0]])
+    one = np.ones(len(astray))
+    v, _ = target_velocity(astray, np.zeros_like(astray), one, c)
+    assert v[0, 1] < 0 and v[1, 1] > 0  # y: back toward the pad, from either side
+    assert (v[:, 2] < 0).all() and v[2, 0] > 0  # z: down, even 5 km up; x: back from -2.5 km
+    # The values at the box's nearer edge (x +-2 km, y +-1 km, z 0-2.4 km).
+    edge = polynomial_target_velocity(np.array([[0.0, 1000.0, 2400.0]]), TABLE_A1_COEFFS)
+    np.testing.assert_allclose(v[0], edge[0], rtol=1e-12)
+    # Unbounded, Eq. A.1 as written sends the strays away.
+    free, _ = target_velocity(
+        astray, np.zeros_like(astray), one, c.replace(target_velocity_bounds_m=None)
+    )
+    assert free[0, 1] > 200 and free[1, 1] < -200 and free[1, 2] > 0
+    got, _ = target_velocity(inside, np.zeros_like(inside), np.ones(2), c)
+    np.testing.assert_allclose(got, polynomial_target_velocity(inside, TABLE_A1_COEFFS), rtol=0)
+    with pytest.raises(ConfigError, match="target_velocity_bounds_m"):
+        c.replace(target_velocity_bounds_m=[[0, 1], [2, 1], [0, 1]])
+
+
 def test_env_reward_uses_the_polynomial_profile():
     env = PoweredDescentEnv(scenario="appendix-a")
     env.reset(
         seed=0,
         options={
-            "initial_state": {"position": [800, 100, 2500], "velocity": [-30, 5, -80], "mass": 2000}
+            # inside the box the fit was made on (above 2.4 km the bounded target holds)
+            "initial_state": {"position": [800, 100, 2300], "velocity": [-30, 5, -80], "mass": 2000}
         },
     )
     _, reward, _, _, info = env.step(73)

@@ -177,3 +177,52 @@ def test_a_cell_has_the_same_numbers_alone_as_in_a_batch(tmp_path):
     import pandas as pd
 
     pd.testing.assert_frame_equal(frames[0], frames[1])
+
+
+def test_online_updates_draw_from_the_agents_memory_and_the_demonstrations(tmp_path):
+    # §6.3.2: k_agent/demo samples come from the agent's memory and the optimal-control
+    # demonstrations together; a grid stored before scheme 4 drew from the agent's alone.
+    import numpy as np
+
+    from lander.config import make_config
+    from lander.demo_file import Demonstrations, metadata_for, save_demonstrations
+    from lander.vector import PoweredDescentVectorEnv
+    from studies.kinds.eqlm_seeds import GridSeeds
+    from studies.kinds.eqlm_tasks import build_agents
+
+    base = load_grid_spec(bundled_spec("eqlm-grid-reduced.toml"))
+    env = make_config(base.pretrain.scenario, **base.pretrain.env_overrides)
+    vec = PoweredDescentVectorEnv(1, config=env)
+    obs, _ = vec.reset(seed=0)
+    rows = []
+    for a in np.random.default_rng(0).integers(vec.actions.n, size=(40, 1)):
+        nxt, r, term, _, info = vec.step(a)
+        rows.append((obs[0], a[0], r[0], info["final_obs"][0], term[0]))
+        obs = nxt
+    demos = Demonstrations(*(np.array(x) for x in zip(*rows, strict=True)), metadata_for(env))
+    path = save_demonstrations(tmp_path / "demos.npz", demos, env)
+    pretrain = base.pretrain.model_copy(update={"demos": str(path)})
+    spec = base.model_copy(update={"name": "with-demos", "pretrain": pretrain})
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    eid = run_grid(spec, uri, tmp_path)["experiment_id"]
+    client = MlflowClient(uri)
+    (run, *_) = client.search_runs([eid], "tags.`lander.kind` = 'pretrain'")
+    sizes = {}
+    for scheme in (3, 4):
+        seeds = GridSeeds(scheme)
+        agents, _ = build_agents(
+            spec,
+            client,
+            run.info.run_id,
+            seeds.replay_sample(0),
+            [seeds.cell(0, 0, 0)],
+            None,
+            scheme,
+        )
+        sizes[scheme] = len(agents.agent_memory)
+        memory = agents.agent_memory
+    replay = sizes[3]
+    assert replay > 0 and sizes[4] == replay + len(demos)
+    # The demonstrations follow the agent's transitions, as they were stored.
+    np.testing.assert_array_equal(memory.action[replay:], demos.action)
+    np.testing.assert_allclose(memory.reward[replay:], demos.reward)

@@ -203,7 +203,7 @@ def test_an_external_kind_runs_its_own_loop_on_the_engine(tmp_path):
     assert [p.done for p in shown] == [1, 2, 3, 4]
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
     exp = client.get_experiment_by_name("toy-tune")
-    assert exp.tags["lander.kind"] == "toy-tune" and exp.tags["lander.scheme"] == "3"
+    assert exp.tags["lander.kind"] == "toy-tune" and exp.tags["lander.scheme"] == "4"
     assert len(client.search_runs([exp.experiment_id])) == 4
 
 
@@ -312,7 +312,7 @@ def test_with_a_tracking_server_the_artifacts_of_a_ray_task_go_through_it(tmp_pa
         run_id = Engine(NoteKind(), SweepOptions(root=root, tracking_uri=url)).run()
         exp = MlflowClient(url).get_experiment_by_name("served")
         assert exp.artifact_location.startswith("mlflow-artifacts:")
-        assert exp.tags["lander.scheme"] == "3"
+        assert exp.tags["lander.scheme"] == "4"
         assert [p.read_text() for p in served.rglob("note.txt")] == ["through the server"]
         assert run_id in str(next(served.rglob("note.txt")))
         assert not (root / "mlartifacts").exists()

@@ -74,7 +74,7 @@ def test_a_new_grid_records_the_scheme_and_derives_its_seeds(tmp_path):
     kind = GridKind(spec)
     Engine(kind, SweepOptions(tracking_uri=uri, root=tmp_path))
     exp = MlflowClient(uri).get_experiment_by_name(spec.name)
-    assert exp.tags == {"lander.kind": "eqlm-grid", "lander.scheme": "3"}
+    assert exp.tags == {"lander.kind": "eqlm-grid", "lander.scheme": "4"}
     # Its pretraining runs are missing: the first unit trains them, streaming its episodes.
     (unit,) = kind.next_units()
     assert unit.streaming and unit.args[1] == [0, 1]
@@ -156,5 +156,5 @@ def test_a_study_stored_without_the_tag_keeps_qnetwork_pt_and_a_new_one_names_se
     assert _networks(client, eid) == {"qnetwork.pt"}
     assert "lander.scheme" not in client.get_experiment(eid).tags
     summary = run_sweep(parse_spec({**data, "name": "new"}), SweepOptions(root=tmp_path))
-    assert client.get_experiment(summary.experiment_id).tags["lander.scheme"] == "3"
+    assert client.get_experiment(summary.experiment_id).tags["lander.scheme"] == "4"
     assert _networks(client, summary.experiment_id) == {"network_seed0.pt", "network_seed1.pt"}
