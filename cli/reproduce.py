@@ -60,6 +60,14 @@ def add_parser(sub: Any) -> None:
         help=f"folder for table_<ID>.md (figure_<ID>.md for a figure) and the stores of "
         f"its runs, stores/<scale> (default: {DEFAULT_OUT})",
     )
+    p.add_argument(
+        "--summary",
+        type=Path,
+        metavar="FILE",
+        help="write the summary table at the top of FILE (e.g. REPRODUCTION.md) from the "
+        "sections FILE holds: per ID its scale, a verdict from its numbers, and the class of "
+        "its cause (studies/reproduce/causes.toml); runs nothing",
+    )
     p.set_defaults(func=run)
 
 
@@ -142,7 +150,25 @@ def listing() -> str:
     return "\n".join([*head, "", *body])
 
 
+def summarise(args: argparse.Namespace) -> int:
+    """``--summary FILE``: the summary table written into FILE, and printed."""
+    from studies.reproduce.summary import write_summary
+
+    given = [f"--{n}" for n in ("scale", "out") if getattr(args, n) is not None]
+    if args.id is not None or given:
+        extra = " and ".join([*([args.id] if args.id else []), *given])
+        raise ValueError(
+            f"--summary with {extra}; allowed: lander reproduce --summary FILE alone (it "
+            "reads FILE's sections and runs nothing)"
+        )
+    print(write_summary(args.summary), end="")
+    print(f"written to {args.summary}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.summary is not None:
+        return summarise(args)
     if args.id is None:
         given = [f"--{n}" for n in ("scale", "out") if getattr(args, n) is not None]
         given += ["--ray-address"] if getattr(args, "ray_address_typed", False) else []

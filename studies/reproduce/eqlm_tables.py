@@ -284,10 +284,12 @@ def episode_rows(frame: pd.DataFrame, column: str, label: str) -> list[Measured]
     """Each terminal metric of ``frame``'s episodes pooled; where the frame holds several
     agents (update seeds), with the 95 % interval of their means."""
     rows = []
+    agents = frame["agent"].nunique() if "agent" in frame else 1
+    one = len(frame) if agents == 1 else None  # a selected agent's episodes
     for m in TERMINAL_METRICS:
         per_agent = frame.groupby("agent")[m].mean() if "agent" in frame else None
         ci = mean_ci(per_agent.astype(float).tolist()) if per_agent is not None else None
-        rows.append(Measured(m, stats(frame, m), label, column, ci))
+        rows.append(Measured(m, stats(frame, m), label, column, ci, one))
     return rows
 
 
@@ -369,7 +371,7 @@ def run_table_6_2(context: RunContext) -> Reproduction:
         f"pretraining runs 0-{s.pretrain.runs - 1}, inits 0-{s.inits - 1}, "
         f"update seeds 0-{s.seeds - 1}"
     )
-    return Reproduction("6.2", tuple(measured), seeds, _grid_budget(grid), notes)
+    return Reproduction("6.2", tuple(measured), seeds, _grid_budget(grid), notes, front="mean")
 
 
 def run_table_6_3(context: RunContext) -> Reproduction:
@@ -394,7 +396,8 @@ def run_table_6_3(context: RunContext) -> Reproduction:
     g = grid.spec
     episodes = f"{g.eqlm_episodes} EQLM + {g.test_episodes} test episodes"
     budget = f"{grid.sizes.extra_seeds} seeds x ({episodes})"
-    return Reproduction("6.3", tuple(measured), f"update seeds {first}-{last}", budget, notes)
+    used = f"update seeds {first}-{last}"
+    return Reproduction("6.3", tuple(measured), used, budget, notes, front="max")
 
 
 def _flights(context: RunContext, table: str) -> tuple[Grid, Cell, dict[str, pd.DataFrame]]:
@@ -502,8 +505,9 @@ def _rates(frame: pd.DataFrame, column: str, label: str, floor_m: float) -> list
     (the states above ``floor_m``) and, beside it, Eq. 4.5 as written (every state)."""
     speed = np.hypot(frame[XY_VELOCITY].astype(float), frame[Z_VELOCITY].astype(float))
     landed = frame["landed"].astype(bool)
+    n = len(frame)
     rows = [
-        Measured(metric, {"rate": 100.0 * float(np.mean(ok))}, label, column)
+        Measured(metric, {"rate": 100.0 * float(np.mean(ok))}, label, column, episodes=n)
         for metric, ok in (
             ("speed_under_limit", speed < V_LIM_MPS),
             ("position_under_limit", frame[XY_POSITION].astype(float) < R_LIM_M),
@@ -511,7 +515,11 @@ def _rates(frame: pd.DataFrame, column: str, label: str, floor_m: float) -> list
         )
     ]
     rows[-1] = Measured(
-        "glideslope_satisfied", rows[-1].values, f"{label}; states above {floor_m:g} m", column
+        "glideslope_satisfied",
+        rows[-1].values,
+        f"{label}; states above {floor_m:g} m",
+        column,
+        episodes=n,
     )
     if "glideslope_ok_all" in frame:
         every = landed & frame["glideslope_ok_all"].astype(bool)
@@ -521,6 +529,7 @@ def _rates(frame: pd.DataFrame, column: str, label: str, floor_m: float) -> list
                 {"rate": 100.0 * float(np.mean(every))},
                 f"{label}; every state (Eq. 4.5 as written)",
                 column,
+                episodes=n,
             )
         )
     return rows

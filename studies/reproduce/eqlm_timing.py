@@ -223,8 +223,8 @@ def run_table_6_9(context: RunContext) -> Reproduction:
         "is the population std.",
         f"The thesis's rows ran in TensorFlow (float32 by default): {pc} an i7-4790 at "
         "3.6 GHz; the Jetson Nano rows have no counterpart here. The check column "
-        "compares two different machines: a flag says only that this host's mean lies "
-        "outside the thesis PC's min-max.",
+        "compares two different machines: its ratio says how much faster or slower this "
+        "host is, not that a number is wrong.",
         "Nothing is trained: no Ray, MLflow or stores; rerunning it times it again.",
     )
     budget = f"{n} timed EQLM updates after {warmup} warm-up updates, k = {k}, one agent"

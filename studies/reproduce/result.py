@@ -31,6 +31,9 @@ class Reproduction:
     stored: bool = True
     """Its work is kept in the stores and read back by a rerun (False: computed afresh
     each time, as a timing)."""
+    front: str | None = None
+    """For a table of a Pareto front, the statistic its objectives are of (``mean``,
+    ``max``): the section then compares the two fronts as fronts."""
 
 
 @dataclass(frozen=True)

@@ -115,7 +115,7 @@ def reproduce(result_id: str, context: RunContext, command: str) -> tuple[str, R
         figure = thesis_data().figure(result.table_id)
         return figure_markdown(figure, result.figure, provenance, result.notes), result
     table = thesis_data().table(result.table_id)
-    text = comparison_markdown(table, result.measured, provenance, result.notes)
+    text = comparison_markdown(table, result.measured, provenance, result.notes, result.front)
     if result.heading is not None:  # a section of its own that shows another table's tests
         _, body = text.split("\n", 1)
         tested = f"The chosen agents tested, beside the thesis's Table {table.id}:"

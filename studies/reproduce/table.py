@@ -2,10 +2,15 @@
 
 :func:`comparison_markdown` is pure: it formats what it is given and measures nothing.
 Each metric of each thesis column gets the thesis's row and then one row per variant of
-ours (e.g. the best seed and all seeds pooled); a check column flags a difference beyond
-the spread: our mean outside the thesis's min-max, or the thesis's mean outside our 95 %
-interval over seeds when we give one. :func:`figure_markdown` does the same for a figure
-without numbers: the thesis's statement, our numbers, and each of its claims checked.
+ours (e.g. the best seed and all seeds pooled), and each row of ours a verdict
+(:func:`verdict`): the ratio of the means against :data:`RATIO_BAND`, and, for a selected
+agent's test episodes beside the thesis's selected agent, a test of the difference of the
+means with both sides' std and episode counts; a pooled row, over seeds, gets the ratio
+alone. The numbers the thesis states in its text (counts, rates) get one too
+(:func:`stated_verdict`), and a Pareto front is compared as a front (:func:`front_grid`:
+its size, and its best and worst member per objective). :func:`figure_markdown` does the
+same for a figure without numbers: the thesis's statement, our numbers, and each of its
+claims checked.
 """
 
 from __future__ import annotations
@@ -40,6 +45,10 @@ class Measured:
     """The thesis column it compares with (a column the thesis lacks gets its own group)."""
     ci: tuple[float, float] | None = None
     """95 % bootstrap interval of the mean over seeds, where there are seeds."""
+    episodes: int | None = None
+    """The test episodes behind the statistics when they are one selected agent's, as the
+    thesis's rows are (None: pooled over seeds or agents, or not episodes): the difference
+    of the means is then tested; a rate's or count's episodes for the same purpose."""
 
     def __post_init__(self) -> None:
         if self.metric not in METRICS:
@@ -91,18 +100,80 @@ def format_thesis(value: float) -> str:
     return str(int(value)) if value == int(value) else f"{value:.10g}"
 
 
-def _verdict(ours: Measured, thesis: Mapping[str, float]) -> str:
-    """What the check column says for one row of ours."""
-    mean = ours.values.get("mean")
-    if mean is None:
+RATIO_BAND = 1.5
+"""A ratio of ours to the thesis's within this factor either way (x0.67-x1.5) reads as
+near; outside it the check column says ``outside``."""
+Z_CRITICAL = 1.96
+"""|z| above it: the two means (or rates) differ at the 5 % level."""
+
+
+def ratio_text(ours: float, thesis: float) -> str:
+    """``x1.32 (within x1.5)``, ``x9.1 (outside x1.5)``; a thesis value of 0 gives the
+    difference instead."""
+    if thesis == 0:
+        return "same (0)" if ours == 0 else f"{format_value(ours)} against 0 (outside)"
+    ratio = ours / thesis
+    near = 1 / RATIO_BAND <= ratio <= RATIO_BAND
+    return f"x{ratio:.3g} ({'within' if near else 'outside'} x{RATIO_BAND:g})"
+
+
+def _z_text(z: float) -> str:
+    word = "differ" if abs(z) > Z_CRITICAL else "agree"
+    return f"means {word} (z = {z:.2g})"
+
+
+def verdict(ours: Measured, thesis: Mapping[str, float], thesis_episodes: int | None) -> str:
+    """The check column of one row of ours against the thesis's row of the same metric.
+
+    The ratio of the means (:func:`ratio_text`). Where ours is one selected agent's
+    ``episodes`` and the thesis gives its agent's std over ``thesis_episodes``, Welch's
+    z of the difference of the means too: z = (ours - thesis) / sqrt(s_o^2 / n_o + s_t^2 /
+    n_t), ``differ`` beyond :data:`Z_CRITICAL`. A pooled row gets the ratio alone (the
+    thesis's one agent against our spread over seeds is no test), and, where it has an
+    interval over seeds, whether the thesis's mean lies in it.
+    """
+    mean, t_mean = ours.values.get("mean"), thesis.get("mean")
+    if mean is None or t_mean is None:
         return ""
-    if ours.ci is not None and "mean" in thesis:
+    parts = [ratio_text(mean, t_mean)]
+    std, t_std = ours.values.get("std"), thesis.get("std")
+    n, t_n = ours.episodes, thesis_episodes
+    if n and t_n and std is not None and t_std is not None:
+        se = math.sqrt(std**2 / n + t_std**2 / t_n)
+        if se > 0:
+            parts.append(_z_text((mean - t_mean) / se))
+    elif ours.ci is not None:
         low, high = ours.ci
-        if not low <= thesis["mean"] <= high:
-            return "thesis mean outside our 95% CI"
-    if "min" in thesis and "max" in thesis and not thesis["min"] <= mean <= thesis["max"]:
-        return "our mean outside thesis min-max"
-    return ""
+        inside = low <= t_mean <= high
+        parts.append(f"pooled; thesis mean {'inside' if inside else 'outside'} our 95% CI")
+    return "; ".join(parts)
+
+
+def stated_verdict(
+    ours: Measured, statistic: str, thesis: float, thesis_episodes: int | None
+) -> str:
+    """The check of a number the thesis states in its text: a count's or a rate's ratio,
+    and for a rate (in %) over both sides' episodes, the two-proportion z."""
+    value = ours.values[statistic]
+    parts = [ratio_text(value, thesis)]
+    n, t_n = ours.episodes, thesis_episodes
+    if statistic == "rate" and n and t_n:
+        p_o, p_t = value / 100.0, thesis / 100.0
+        pooled = (p_o * n + p_t * t_n) / (n + t_n)
+        se = math.sqrt(pooled * (1 - pooled) * (1 / n + 1 / t_n))
+        if se > 0:
+            z = (p_o - p_t) / se
+            word = "differ" if abs(z) > Z_CRITICAL else "agree"
+            parts.append(f"rates {word} (z = {z:.2g})")
+    return "; ".join(parts)
+
+
+def test_episodes_of(table: ThesisTable, column: str) -> int | None:
+    """The thesis's test episodes behind ``column``'s statistics (None: not stated)."""
+    episodes = table.test_episodes
+    if isinstance(episodes, dict):
+        return episodes.get(column)
+    return episodes or None
 
 
 def _cells(
@@ -142,7 +213,12 @@ def _groups(thesis_rows: Sequence[ThesisRow], ours: Sequence[Measured]) -> list[
     return list(groups.values())
 
 
-def _grid(groups: Sequence[_Group], statistics: Sequence[str], with_column: bool) -> list[str]:
+def _grid(
+    groups: Sequence[_Group],
+    statistics: Sequence[str],
+    with_column: bool,
+    table: ThesisTable,
+) -> list[str]:
     head = [*(["agent"] if with_column else []), "metric", "source", *statistics, "check"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for g in groups:
@@ -153,28 +229,34 @@ def _grid(groups: Sequence[_Group], statistics: Sequence[str], with_column: bool
             rows.append([source, *_cells(g.thesis, statistics, format_thesis), ""])
         for m in g.ours:
             cells = _cells(m.values, statistics, format_value)
-            rows.append([m.label, *cells, _verdict(m, g.thesis or {})])
+            check = verdict(m, g.thesis or {}, test_episodes_of(table, g.column))
+            rows.append([m.label, *cells, check])
         lines += _rows(lead, rows)
     return lines
 
 
-def _text_grid(
-    thesis_rows: Sequence[ThesisRow], ours: Sequence[Measured], with_column: bool
-) -> list[str]:
-    """The numbers of the thesis's prose: one value per row, ``quantity, statistic``."""
-    head = [*(["agent"] if with_column else []), "quantity", "source", "value"]
+def _text_grid(table: ThesisTable, ours: Sequence[Measured], with_column: bool) -> list[str]:
+    """The numbers of the thesis's prose: one value per row, ``quantity, statistic``, each
+    of ours checked against the thesis's (:func:`stated_verdict`)."""
+    head = [*(["agent"] if with_column else []), "quantity", "source", "value", "check"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     groups: dict[tuple[str, str, str], list[list[str]]] = {}
-    for r in thesis_rows:
+    stated: dict[tuple[str, str, str], float] = {}
+    key: tuple[str, str, str]
+    for r in table.text:
         source = f"thesis (§{r.where})" if r.where else "thesis"
-        groups.setdefault((r.column, r.metric, r.statistic), []).append(
-            [source, format_thesis(r.value)]
-        )
+        key = (r.column, r.metric, r.statistic)
+        groups.setdefault(key, []).append([source, format_thesis(r.value), ""])
+        stated[key] = r.value
     for m in ours:
         for statistic, value in m.values.items():
-            groups.setdefault((m.column, m.metric, statistic), []).append(
-                [m.label, format_value(value)]
+            key = (m.column, m.metric, statistic)
+            check = (
+                stated_verdict(m, statistic, stated[key], test_episodes_of(table, m.column))
+                if key in stated
+                else ""
             )
+            groups.setdefault(key, []).append([m.label, format_value(value), check])
     for (column, metric, statistic), rows in groups.items():
         lead = [f"{metric_label(metric)}, {statistic}"]
         lines += _rows([column, *lead] if with_column else lead, rows)
@@ -195,9 +277,12 @@ def comparison_markdown(
     ours: Sequence[Measured],
     provenance: Provenance,
     notes: Sequence[str] = (),
+    front: str | None = None,
 ) -> str:
-    """The markdown section of one table: heading, the grid of the table's numbers, a grid
-    of the numbers the thesis states in its text (when it does), notes, the provenance.
+    """The markdown section of one table: heading, the grid of the table's numbers, for a
+    table of a Pareto front (``front``: the statistic its objectives are of, ``mean`` or
+    ``max``) the fronts compared, a grid of the numbers the thesis states in its text (when
+    it does), notes, the provenance.
 
     Args:
         table: the thesis's table.
@@ -225,14 +310,67 @@ def comparison_markdown(
         _groups(table.rows, in_table),
         _statistics(table.statistics, table.rows, in_table),
         with_column,
+        table,
     )
+    if front is not None:
+        lines += ["", f"The fronts compared (each member's {front} per objective):", ""]
+        lines += front_grid(table, in_table, front)
     if table.text:
         lines += ["", "Stated in the thesis's text:", ""]
-        lines += _text_grid(table.text, in_text, with_column)
+        lines += _text_grid(table, in_text, with_column)
     if notes:
         lines += ["", "Notes:", "", *(f"- {note}" for note in notes)]
     lines += _provenance_lines(provenance)
     return "\n".join(lines) + "\n"
+
+
+FRONT_MEMBER = ("ours", "ours (carried on)")
+"""The labels of our rows that are members of our front (one column per member)."""
+
+
+def front_grid(table: ThesisTable, ours: Sequence[Measured], statistic: str) -> list[str]:
+    """Two fronts side by side: per objective, how many members each has, its best
+    (lowest) and worst member's ``statistic``, and the ratios of ours to the thesis's."""
+    metrics = list(dict.fromkeys(r.metric for r in table.rows))
+    head = ["objective", "source", "members", "best", "worst", "check"]
+    lines = [_line(head), "|" + "---|" * len(head)]
+    for metric in metrics:
+        theirs = [r.value for r in table.rows if r.metric == metric and r.statistic == statistic]
+        mine = [
+            m.values[statistic]
+            for m in ours
+            if m.metric == metric and m.label in FRONT_MEMBER and statistic in m.values
+        ]
+        if not theirs or not mine:
+            continue
+        check = (
+            f"best {ratio_text(min(mine), min(theirs))}; worst {ratio_text(max(mine), max(theirs))}"
+        )
+        lines.append(
+            _line(
+                [
+                    f"{metric_label(metric)}, {statistic}",
+                    "thesis",
+                    str(len(theirs)),
+                    format_thesis(min(theirs)),
+                    format_thesis(max(theirs)),
+                    "",
+                ]
+            )
+        )
+        lines.append(
+            _line(
+                [
+                    "",
+                    "ours",
+                    str(len(mine)),
+                    format_value(min(mine)),
+                    format_value(max(mine)),
+                    check,
+                ]
+            )
+        )
+    return lines
 
 
 def _provenance_lines(p: Provenance) -> list[str]:
@@ -311,7 +449,10 @@ def figure_markdown(
 
 
 __all__ = [
+    "FRONT_MEMBER",
     "MISSING",
+    "RATIO_BAND",
+    "Z_CRITICAL",
     "Claim",
     "FigureComparison",
     "Measured",
@@ -320,5 +461,10 @@ __all__ = [
     "figure_markdown",
     "format_thesis",
     "format_value",
+    "front_grid",
+    "ratio_text",
     "scale_suffix",
+    "stated_verdict",
+    "test_episodes_of",
+    "verdict",
 ]

@@ -298,8 +298,9 @@ def column_rows(
     rows = []
     for metric in metrics:
         per_seed = [float(t[metric].astype(float).mean()) for t in trained.tests.values()]
+        chosen = trained.tests[best][metric]
         rows.append(
-            Measured(metric, _stats(trained.tests[best][metric]), f"ours: seed {best}", column)
+            Measured(metric, _stats(chosen), f"ours: seed {best}", column, episodes=len(chosen))
         )
         if len(per_seed) > 1:
             rows.append(
@@ -323,7 +324,10 @@ def _landing_counts(result_id: str, column: str, best: int, trained: Trained) ->
     landed = trained.tests[best]["landed"].astype(bool)
     counts = {"landed": int(landed.sum()), "not_landed": int((~landed).sum())}
     label = f"ours: seed {best}, of {len(landed)}"
-    return [Measured(m, {"count": counts[m]}, label, column) for m in sorted(wanted & set(counts))]
+    return [
+        Measured(m, {"count": counts[m]}, label, column, episodes=len(landed))
+        for m in sorted(wanted & set(counts))
+    ]
 
 
 def table_runner(setup: TableSetup) -> Runner:

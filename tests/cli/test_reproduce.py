@@ -91,9 +91,12 @@ def test_table_5_2_at_smoke_scale_has_the_thesis_column_of_the_data(
             assert all(float(c) == float(c) for c in row[2:6])  # four numbers, none missing
             seen[metric] = seen.get(metric, 0) + 1
     assert set(seen) == set(table.metrics)
-    assert text_grid[0] == ["quantity", "source", "value"]
+    assert text_grid[0] == ["quantity", "source", "value", "check"]
     thesis_text = [row for row in text_grid[1:] if row[1].startswith("thesis")]
     assert [float(row[2]) for row in thesis_text] == [r.value for r in table.text]
+    # each stated number of ours is checked: its ratio to the thesis's first
+    ours_text = [row for row in text_grid[1:] if row[1].startswith("ours")]
+    assert ours_text and all(row[3].startswith(("x", "same")) for row in ours_text)
 
 
 @pytest.mark.parametrize(

@@ -98,7 +98,7 @@ def test_each_table_has_the_thesis_rows_of_the_data_and_ours(
     assert all(int(landed) + int(cut) <= int(total) for landed, total, cut in said)
     if table.text:
         text = grids[1]
-        assert text[0] == ["agent", "quantity", "source", "value"]
+        assert text[0] == ["agent", "quantity", "source", "value", "check"]
         values = [float(r[3]) for r in text[1:] if r[2].startswith("thesis")]
         assert values == [r.value for r in table.text]
         # One row of ours per stated number; the glideslope's also under Eq. 4.5 as written.

@@ -70,14 +70,26 @@ def test_a_table_with_columns_text_rows_and_checks() -> None:
         ],
         text=[
             {"column": "a", "metric": "landed", "statistic": "count", "value": 283, "unit": ""},
+            {
+                "column": "a",
+                "metric": "glideslope_satisfied",
+                "statistic": "rate",
+                "value": 84.58,
+                "unit": "%",
+            },
         ],
     )
     best, pooled = "ours: best seed (1)", "ours: 2 seeds pooled"
+    # Worked by hand: the best seed's 50 episodes against the thesis's 5000,
+    # z = (3 - 2.5) / sqrt(1^2 / 50 + 1.2^2 / 5000) = 3.51; the rates 71.6 % of 500 and
+    # 84.58 % of 5000 pool to p = 0.834, z = (0.716 - 0.8458) / sqrt(p (1 - p) (1/500 +
+    # 1/5000)) = -7.44.
     ours = [
-        Measured("xy_position_m", _four(3.0, 0.1, 9.0, 1.0), best, "a"),
+        Measured("xy_position_m", _four(3.0, 0.1, 9.0, 1.0), best, "a", episodes=50),
         Measured("xy_position_m", _four(12.0, 0.1, 99.0, 5.0), pooled, "a", (2.0, 20.0)),
         Measured("fuel_kg", _four(300.25, 250.0, 410.0, 20.0), pooled, "a", (301.0, 310.0)),
         Measured("landed", {"count": 17}, pooled, "a"),
+        Measured("glideslope_satisfied", {"rate": 71.6}, best, "a", episodes=500),
     ]
     expected = """\
 ## Table 9.1 (thesis §9.2.3), smoke scale
@@ -89,17 +101,19 @@ thesis test episodes: 5000
 | agent | metric | source | mean | min | max | std | check |
 |---|---|---|---|---|---|---|---|
 | a | xy-position (m) | thesis | 2.5 | 0.03 | 10.8 | 1.2 |  |
-|  |  | ours: best seed (1) | 3 | 0.1 | 9 | 1 |  |
-|  |  | ours: 2 seeds pooled | 12 | 0.1 | 99 | 5 | our mean outside thesis min-max |
+|  |  | ours: best seed (1) | 3 | 0.1 | 9 | 1 | x1.2 (within x1.5); means differ (z = 3.5) |
+|  |  | ours: 2 seeds pooled | 12 | 0.1 | 99 | 5 | x4.8 (outside x1.5); <IN> |
 | a | fuel (kg) | thesis | 295.5 | 254.9 | 408.8 | 18.1 |  |
-|  |  | ours: 2 seeds pooled | 300.2 | 250 | 410 | 20 | thesis mean outside our 95% CI |
+|  |  | ours: 2 seeds pooled | 300.2 | 250 | 410 | 20 | x1.02 (within x1.5); <OUT> |
 
 Stated in the thesis's text:
 
-| agent | quantity | source | value |
-|---|---|---|---|
-| a | test episodes that reach the ground, count | thesis | 283 |
-|  |  | ours: 2 seeds pooled | 17 |
+| agent | quantity | source | value | check |
+|---|---|---|---|---|
+| a | test episodes that reach the ground, count | thesis | 283 |  |
+|  |  | ours: 2 seeds pooled | 17 | x0.0601 (outside x1.5) |
+| a | episodes keeping the glideslope (%), rate | thesis | 84.58 |  |
+|  |  | ours: best seed (1) | 71.6 | x0.847 (within x1.5); rates differ (z = -7.4) |
 
 Notes:
 
@@ -114,6 +128,8 @@ Provenance:
 - wall time: 12.3 s
 - machine: Some CPU, 2 cores
 """
+    expected = expected.replace("<IN>", "pooled; thesis mean inside our 95% CI")
+    expected = expected.replace("<OUT>", "pooled; thesis mean outside our 95% CI")
     assert comparison_markdown(table, ours, PROVENANCE, ["a note"]) == expected
 
 
@@ -150,9 +166,9 @@ A made-up table of two agents.
 
 Stated in the thesis's text:
 
-| agent | quantity | source | value |
-|---|---|---|---|
-|  | optimal trajectories solved, count | thesis (§5.4.1) | 33 |
+| agent | quantity | source | value | check |
+|---|---|---|---|---|
+|  | optimal trajectories solved, count | thesis (§5.4.1) | 33 |  |
 
 Provenance:
 
@@ -273,3 +289,31 @@ def test_a_table_that_stores_nothing_gives_this_processs_arithmetic(tmp_path) ->
     here = numerics.in_force(load_torch=True).describe()
     assert arithmetic(tmp_path / "none", "reproduce-5.2-", "full") == here
     assert not (tmp_path / "none").exists()  # no store made to find that out
+
+
+def test_two_fronts_are_compared_by_size_and_their_best_and_worst_members() -> None:
+    # The thesis's front: two agents; ours: three members, a pooled row left out.
+    table = _table(
+        statistics=["mean", "max"],
+        rows=[
+            ["pre 0", "xy_position_m", "m", 20.0, 100.0],
+            ["pre 1", "xy_position_m", "m", 40.0, 300.0],
+        ],
+    )
+    ours = [
+        Measured("xy_position_m", {"mean": 30.0, "max": 90.0}, "ours", "ours: p0"),
+        Measured("xy_position_m", {"mean": 500.0, "max": 900.0}, "ours (carried on)", "ours: p1"),
+        Measured("xy_position_m", {"mean": 45.0, "max": 95.0}, "ours", "ours: p2"),
+        Measured("xy_position_m", {"mean": 1.0, "max": 2.0}, "ours: 3 pooled", "ours: grid"),
+    ]
+    text = comparison_markdown(table, ours, PROVENANCE, front="mean")
+    # best 30 / 20 = x1.5 (the band's edge, within); worst 500 / 40 = x12.5
+    assert (
+        "The fronts compared (each member's mean per objective):\n\n"
+        "| objective | source | members | best | worst | check |\n"
+        "|---|---|---|---|---|---|\n"
+        "| xy-position (m), mean | thesis | 2 | 20 | 40 |  |\n"
+        "| xy-position (m), mean | ours | 3 | 30 | 500 | best x1.5 (within x1.5); "
+        "worst x12.5 (outside x1.5) |\n"
+    ) in text.replace("|  | ours | 3", "| xy-position (m), mean | ours | 3")
+    assert "fronts compared" not in comparison_markdown(table, ours, PROVENANCE)
