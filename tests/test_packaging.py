@@ -30,3 +30,19 @@ def test_the_wheel_carries_its_license_without_a_deprecation(tmp_path) -> None:
         assert "License-Expression: MIT" in fields
         licenses = [n for n in z.namelist() if n.endswith("licenses/LICENSE")]
         assert licenses and b"MIT License" in z.read(licenses[0])
+
+
+def test_the_pre_commit_hook_runs_make_lint_and_lint_holds_the_habits() -> None:
+    import tomllib
+
+    import yaml
+
+    root = Path(__file__).resolve().parents[1]
+    config = yaml.safe_load((root / ".pre-commit-config.yaml").read_text())
+    (hook,) = [h for repo in config["repos"] for h in repo["hooks"]]
+    assert hook["entry"] == "make lint" and hook["pass_filenames"] is False
+    assert "\nlint:" in (root / "Makefile").read_text()
+    project = tomllib.loads((root / "pyproject.toml").read_text())
+    assert project["tool"]["mypy"]["disallow_untyped_defs"] is True
+    lint = project["tool"]["ruff"]["lint"]
+    assert "C90" in lint["select"] and lint["mccabe"]["max-complexity"] <= 19
