@@ -17,7 +17,6 @@ into the same folder is refused.
 from __future__ import annotations
 
 import argparse
-import fcntl
 import json
 import os
 import sys
@@ -56,6 +55,35 @@ from lander.vocabulary import CHECKPOINT_FILE, CURVE_FILE, PREVIOUS_CHECKPOINT_F
 from studies.engine.signals import raise_if_stopped, stop_signals_raise, stop_status
 
 LOCK_NAME = ".lock"
+
+
+def _try_lock(fd: int) -> None:
+    """An exclusive lock on ``fd`` without waiting (BlockingIOError when it is held):
+    ``flock`` on POSIX, ``msvcrt.locking`` on its first byte on Windows (which has no
+    fcntl: imported here, so that every other command runs there too)."""
+    if sys.platform == "win32":
+        import msvcrt
+
+        try:
+            os.lseek(fd, 0, os.SEEK_SET)
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)  # type: ignore[attr-defined]
+        except OSError as exc:
+            raise BlockingIOError(str(exc)) from None
+        return
+    import fcntl
+
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+def _read_from_start(fd: int) -> bytes:
+    os.lseek(fd, 0, os.SEEK_SET)
+    return os.read(fd, 4096)
+
+
+def _rewrite(fd: int, text: str) -> None:
+    os.ftruncate(fd, 0)
+    os.lseek(fd, 0, os.SEEK_SET)
+    os.write(fd, text.encode())
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -306,14 +334,13 @@ def lock_folder(out: Path) -> Iterator[None]:
     held = False
     try:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            _try_lock(fd)
         except BlockingIOError:
-            holder = os.pread(fd, 4096, 0).decode(errors="replace").strip() or "another process"
+            holder = _read_from_start(fd).decode(errors="replace").strip() or "another process"
             raise ValueError(f"{out} is in use by {holder}") from None
         held = True
         started = time.strftime("%Y-%m-%d %H:%M:%S %z")
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"pid {os.getpid()} (lander train started at {started})\n".encode(), 0)
+        _rewrite(fd, f"pid {os.getpid()} (lander train started at {started})\n")
         yield
     finally:
         if held:  # the run is over: the file names no process any more

@@ -178,3 +178,16 @@ def test_device_cpu_trains_resumes_and_is_recorded(tmp_path, capsys):
     pd.testing.assert_frame_equal(
         pd.read_parquet(whole / "episodes.parquet"), pd.read_parquet(out / "episodes.parquet")
     )
+
+
+def test_the_commands_load_without_fcntl_as_on_windows():
+    # Windows has no fcntl: the lock imports it only where it is taken, so every command,
+    # `lander train --help` included, still loads and runs.
+    code = (
+        "import sys; sys.modules['fcntl'] = None\n"
+        "from cli.main import main\n"
+        "sys.exit(main(['train', '--help']))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "--resume" in done.stdout
