@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
@@ -31,6 +32,7 @@ from cli import (
     validate,
 )
 from lander import numerics as arithmetic
+from studies import run_context
 from studies.engine.signals import stop_status
 from studies.errors import StudyError
 from studies.stores import quiet_artifact_downloads
@@ -157,6 +159,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_command(argv)
     _quiet_library_logs()
+    words = list(sys.argv[1:] if argv is None else argv)
+    run_context.record_source(shlex.join(["lander", *words]))  # the runs' context tags
     try:
         arithmetic.check()
         progress.plain_every_s()  # a bad LANDER_PROGRESS_EVERY_S: refused before any work

@@ -51,6 +51,7 @@ from lander.vocabulary import (
     derive_rng,
 )
 from studies.errors import StudyError
+from studies.kinds.trial_runs import PARAM_LIMIT
 from studies.stores import mask_url, open_tracking, quiet_artifact_downloads
 
 if TYPE_CHECKING:
@@ -213,7 +214,8 @@ def _check_logged(w: Winner, logged: dict[str, str], name: str) -> None:
     """The rebuilt agent configuration must be the one the trial's run logged."""
     for key, value in w.agent.items():
         stored = logged.get(f"agent.{key}")
-        if stored is not None and stored != str(value)[:500]:
+        # Cut where MLflow does, or at the 500 characters of runs logged before.
+        if stored is not None and stored not in (str(value)[:PARAM_LIMIT], str(value)[:500]):
             raise StudyError(
                 f"study {name!r}, trial {w.number}: its rebuilt agent.{key} = {str(value)!r} "
                 f"is not the {stored!r} its run logged; give the study's spec with --spec FILE"

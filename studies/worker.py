@@ -25,7 +25,6 @@ from mlflow.entities import Metric, Param
 from mlflow.tracking import MlflowClient
 
 from agents.registry import Checkpoints, TrainOutput, kind_of
-from lander import numerics
 from lander.config import EnvConfig, stored_env
 from lander.demo_file import load_demonstrations
 from lander.vocabulary import (
@@ -55,11 +54,8 @@ from lander.vocabulary import (
     network_file,
 )
 from studies.losses import seed_loss
+from studies.run_context import run_tags
 
-#: MLflow accepts at most 1000 metrics per log_batch call.
-MLFLOW_BATCH = 1000
-#: ... and at most 100 params.
-MLFLOW_PARAMS_BATCH = 100
 #: Training steps between the checks of a reporting task (a few episodes of every seed).
 REPORT_STRETCH_STEPS = 1000
 
@@ -210,7 +206,7 @@ def _seed_run(client: MlflowClient, task: SeedTask, seed: int, started: int) -> 
         run_name=f"trial-{task.trial}-seed-{seed}",
         start_time=started,  # the seeds train together: the batch's training time
         tags={
-            **numerics.in_force().tags(),
+            **run_tags(),
             TAG_PARENT: task.parent_run_id,
             TAG_STUDY: task.study,
             TAG_TRIAL: str(task.trial),
@@ -227,10 +223,7 @@ def _log_params_and_metrics(
 ) -> None:
     run_params = {**task.run_params, "seed": str(seed), "episodes": str(task.episodes)}
     params = [Param(k, v) for k, v in run_params.items()]
-    for start in range(0, len(params), MLFLOW_PARAMS_BATCH):
-        client.log_batch(run_id, params=params[start : start + MLFLOW_PARAMS_BATCH])
-    for start in range(0, len(metrics), MLFLOW_BATCH):
-        client.log_batch(run_id, metrics=metrics[start : start + MLFLOW_BATCH])
+    client.log_batch(run_id, metrics=metrics, params=params)  # MLflow splits it into calls
 
 
 def record_partial(task: SeedTask, rows: list[dict[str, Any]]) -> None:

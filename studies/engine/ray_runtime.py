@@ -20,6 +20,7 @@ from typing import Any
 from lander import numerics
 from studies.errors import StudyError
 from studies.kind import Unit
+from studies.run_context import SOURCE_VAR
 
 
 def ensure_ray(address: str | None) -> bool:
@@ -44,7 +45,10 @@ def ensure_ray(address: str | None) -> bool:
         probe_address(address)
         # A cluster started elsewhere: its workers get this process's arithmetic level
         # from the job's runtime environment (a local Ray's inherit it).
-        kwargs = {"address": address, "runtime_env": {"env_vars": numerics.ray_env_vars()}}
+        env_vars = numerics.ray_env_vars()
+        if SOURCE_VAR in os.environ:  # the runs' context tags (studies.run_context)
+            env_vars[SOURCE_VAR] = os.environ[SOURCE_VAR]
+        kwargs = {"address": address, "runtime_env": {"env_vars": env_vars}}
     try:
         context = ray.init(
             include_dashboard=False, log_to_driver=False, logging_level=logging.WARNING, **kwargs
@@ -108,8 +112,24 @@ class Done:
     value: Any
 
 
-def _stream(fn: Callable[..., Generator[Any, None, Any]], *args: Any) -> Generator[Any, None, None]:
+def _adopt(source: str | None) -> None:
+    """Take the driver's run context (:mod:`studies.run_context`) into this worker: a
+    worker of a Ray started before the command, or elsewhere, did not inherit it."""
+    if source:
+        os.environ[SOURCE_VAR] = source
+
+
+def _call(source: str | None, fn: Callable[..., Any], *args: Any) -> Any:
+    """Run a unit in its worker, under the driver's run context."""
+    _adopt(source)
+    return fn(*args)
+
+
+def _stream(
+    source: str | None, fn: Callable[..., Generator[Any, None, Any]], *args: Any
+) -> Generator[Any, None, None]:
     """Run a streaming unit: its reports, then :class:`Done` with its return value."""
+    _adopt(source)
     result = yield from fn(*args)
     yield Done(result)
 
@@ -119,7 +139,7 @@ class Launcher:
     them."""
 
     def __init__(self) -> None:
-        self._remotes: dict[tuple[Any, float, bool, float], Any] = {}
+        self._remotes: dict[tuple[Any, float, bool, float, bool], Any] = {}
 
     def _remote(
         self,
@@ -131,24 +151,27 @@ class Launcher:
     ) -> Any:
         import ray
 
-        key = (_stream if streaming else fn, num_cpus, paced, gpus)
+        key = (fn, num_cpus, paced, gpus, streaming)
         if key not in self._remotes:
-            options: dict[str, Any] = {"num_cpus": num_cpus, "max_retries": 0}
+            name = getattr(fn, "__name__", "unit")  # Ray names the task after the unit
+            options: dict[str, Any] = {"num_cpus": num_cpus, "max_retries": 0, "name": name}
             if gpus:
                 options["num_gpus"] = gpus
             if streaming:
                 options["num_returns"] = "streaming"
             if paced:  # the generator waits at a yield until the driver took the item
                 options["_generator_backpressure_num_objects"] = 1
-            self._remotes[key] = ray.remote(**options)(key[0])
+            self._remotes[key] = ray.remote(**options)(_stream if streaming else _call)
         return self._remotes[key]
 
     def submit(self, unit: Unit) -> Any:
         """Start ``unit``; returns its ObjectRef (an ObjectRefGenerator if it streams)."""
+        source = os.environ.get(SOURCE_VAR)
         if unit.streaming:
             remote = self._remote(unit.fn, unit.num_cpus, True, unit.paced, num_gpus(unit))
-            return remote.remote(unit.fn, *unit.args)
-        return self._remote(unit.fn, unit.num_cpus, False, gpus=num_gpus(unit)).remote(*unit.args)
+            return remote.remote(source, unit.fn, *unit.args)
+        remote = self._remote(unit.fn, unit.num_cpus, False, gpus=num_gpus(unit))
+        return remote.remote(source, unit.fn, *unit.args)
 
     @staticmethod
     def cancel(ref: Any, force: bool) -> None:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from lander import numerics
 from lander.vocabulary import (
     RUN_CELL,
     RUN_INIT,
@@ -30,6 +29,7 @@ from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
 from studies.kinds.eqlm_seeds import GridSeeds
 from studies.kinds.eqlm_tasks import cells_task, pretrain_task
+from studies.run_context import run_tags
 
 if TYPE_CHECKING:
     from studies.engine.context import Context
@@ -164,7 +164,7 @@ class GridKind(UnitKind):
                     self.experiment.id,
                     run_name=f"init-{p}-{i}",
                     tags={
-                        **numerics.in_force().tags(),
+                        **run_tags(),
                         TAG_KIND: RUN_INIT,
                         TAG_PRETRAIN: str(p),
                         TAG_INIT: str(i),

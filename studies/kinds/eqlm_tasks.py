@@ -20,7 +20,6 @@ from typing import Any
 from mlflow.entities import Metric
 from mlflow.tracking import MlflowClient
 
-from lander import numerics
 from lander.vocabulary import (
     EPISODE_RETURN,
     PRETRAINED_FILE,
@@ -39,6 +38,7 @@ from lander.vocabulary import (
 )
 from studies.eqlm_grid import GridSpec, summarise
 from studies.kinds.eqlm_seeds import AgentSeeds
+from studies.run_context import run_tags
 
 #: Steps between two episode counts the pretraining task reports.
 REPORT_EVERY_STEPS = 200
@@ -79,7 +79,7 @@ def pretrain_task(
             experiment_id,
             run_name=f"pretrain-{run_index}",
             tags={
-                **numerics.in_force().tags(),
+                **run_tags(),
                 TAG_KIND: RUN_PRETRAIN,
                 TAG_PRETRAIN: str(run_index),
             },
@@ -90,8 +90,7 @@ def pretrain_task(
             Metric(EPISODE_RETURN, float(r), ts, int(e))
             for e, r in zip(curve["episode"], curve["return"], strict=True)
         ]
-        for start in range(0, len(metrics), 1000):
-            client.log_batch(run.info.run_id, metrics=metrics[start : start + 1000])
+        client.log_batch(run.info.run_id, metrics=metrics)  # MLflow splits it into calls
         take = min(trainer.memory.size, REPLAY_SAMPLE)
         state = {
             "params": [t[i].clone() for t in result.params],
@@ -218,7 +217,7 @@ def cells_task(
             experiment_id,
             run_name=f"cell-{pretrain}-{init}-{seed}",
             tags={
-                **numerics.in_force().tags(),
+                **run_tags(),
                 TAG_KIND: RUN_CELL,
                 TAG_PRETRAIN: str(pretrain),
                 TAG_INIT: str(init),

@@ -23,7 +23,6 @@ from typing import Any
 
 from mlflow.entities import Metric, Param
 
-from lander import numerics
 from lander.vocabulary import (
     LINEAGE_FILE,
     LOSS,
@@ -45,9 +44,10 @@ from lander.vocabulary import (
     TAG_TRIAL,
     TRIAL_SUMMARY_FILE,
 )
-from studies.kinds.trial_runs import PARAMS_BATCH, close_interrupted_run
+from studies.kinds.trial_runs import PARAM_LIMIT, close_interrupted_run
 from studies.losses import TrialLoss
 from studies.pbt_member import MemberState
+from studies.run_context import run_tags
 from studies.spec import StudySpec
 
 DONE = ("FINISHED", "FAILED")
@@ -123,7 +123,7 @@ def _open(client: Any, experiment_id: str, spec: StudySpec, member: int) -> str:
         experiment_id,
         run_name=f"member-{member}",
         tags={
-            **numerics.in_force().tags(),
+            **run_tags(),
             TAG_STUDY: spec.name,
             TAG_TRIAL: str(member),
             TAG_KIND: RUN_TRIAL,
@@ -151,7 +151,7 @@ def run_params(spec: StudySpec, params: dict[str, Any], agent: dict[str, Any]) -
     if spec.pbt.scheduler == "pbt":
         logged["pbt.resample_probability"] = spec.pbt.resample_probability
         logged["pbt.perturbation_factors"] = list(spec.pbt.perturbation_factors)
-    return {k: str(v)[:500] for k, v in logged.items()}
+    return {k: str(v)[:PARAM_LIMIT] for k, v in logged.items()}
 
 
 def close_member_run(
@@ -165,8 +165,6 @@ def close_member_run(
 ) -> None:
     """Record a member that trained to the end on its parent run, and end the run."""
     batch = [Param(k, v) for k, v in params.items()]
-    for start in range(0, len(batch), PARAMS_BATCH):
-        client.log_batch(run_id, params=batch[start : start + PARAMS_BATCH])
     ts = int(time.time() * 1000)
     metrics = [Metric(f"{SEED_LOSS_PREFIX}{s}", v, ts, 0) for s, v in sorted(seed_losses.items())]
     if loss is not None:
@@ -180,8 +178,7 @@ def close_member_run(
                 metrics.append(Metric(f"{SCHEDULE_PREFIX}{name}", float(value), ts, step))
     for score in state.scores:
         metrics.append(Metric(SCORE_METRIC, float(score["score"]), ts, int(score["episodes"])))
-    for start in range(0, len(metrics), 1000):
-        client.log_batch(run_id, metrics=metrics[start : start + 1000])
+    client.log_batch(run_id, metrics=metrics, params=batch)  # MLflow splits it into calls
     client.set_tag(run_id, TAG_LINEAGE, lineage_text(state.lineage))
     client.set_tag(run_id, TAG_STATE, "COMPLETE" if fail_reason is None else "FAIL")
     if fail_reason is not None:

@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from mlflow.entities import Metric, Param
+from mlflow.utils.validation import MAX_PARAM_VAL_LENGTH
 from optuna.trial import FrozenTrial, TrialState
 
-from lander import numerics
 from lander.vocabulary import (
     LOSS,
     PARAM_PREFIX,
@@ -33,10 +33,12 @@ from lander.vocabulary import (
     TAG_TRIAL,
     TRIAL_SUMMARY_FILE,
 )
+from studies.run_context import run_tags
 from studies.spec import StudySpec
 
-#: MLflow takes at most 100 params a call.
-PARAMS_BATCH = 100
+PARAM_LIMIT = MAX_PARAM_VAL_LENGTH
+"""The longest parameter value MLflow stores (6000 characters in MLflow 3); a longer one
+is cut to it."""
 LOSS_STATS = ("mean", "ci_low", "ci_high")
 
 
@@ -50,12 +52,12 @@ def open_trial_run(
     agent: dict[str, Any],
 ) -> tuple[str, dict[str, str]]:
     """Create trial ``number``'s parent run with its parameters; returns the run id and
-    the parameters as logged (strings of at most 500 characters)."""
+    the parameters as logged (strings of at most :data:`PARAM_LIMIT` characters)."""
     run = client.create_run(
         experiment_id,
         run_name=f"trial-{number}",
         tags={
-            **numerics.in_force().tags(),
+            **run_tags(),
             TAG_STUDY: spec.name,
             TAG_TRIAL: str(number),
             TAG_KIND: RUN_TRIAL,
@@ -71,10 +73,8 @@ def open_trial_run(
         "seeds": spec.seed_list,
         "loss": spec.loss,
     }
-    run_params = {k: str(v)[:500] for k, v in logged.items()}
-    batch = [Param(k, v) for k, v in run_params.items()]
-    for start in range(0, len(batch), PARAMS_BATCH):
-        client.log_batch(run_id, params=batch[start : start + PARAMS_BATCH])
+    run_params = {k: str(v)[:PARAM_LIMIT] for k, v in logged.items()}
+    client.log_batch(run_id, params=[Param(k, v) for k, v in run_params.items()])
     return run_id, run_params
 
 

@@ -32,7 +32,6 @@ from typing import TYPE_CHECKING, Any
 
 from mlflow.entities import Metric, Param
 
-from lander import numerics
 from lander.vocabulary import (
     LOSS,
     PARAM_PREFIX,
@@ -56,7 +55,8 @@ from lander.vocabulary import (
 from studies.errors import StudyError
 from studies.kind import Outcome, Progress, Unit, UnitKind
 from studies.kinds.seed_tasks import mark_reported, seed_tasks, seed_unit, training_detail
-from studies.kinds.trial_runs import PARAMS_BATCH, close_interrupted_run
+from studies.kinds.trial_runs import PARAM_LIMIT, close_interrupted_run
+from studies.run_context import run_tags
 from studies.validation import (
     ValidationPlan,
     ValidationTable,
@@ -196,7 +196,7 @@ class ValidationKind(UnitKind):
             self.experiment.id,
             run_name=f"validation-trial-{w.number}-seeds-{seeds_text(plan.seeds)}",
             tags={
-                **numerics.in_force().tags(),
+                **run_tags(),
                 TAG_STUDY: plan.study,
                 TAG_TRIAL: str(w.number),
                 TAG_KIND: RUN_VALIDATION,
@@ -216,10 +216,8 @@ class ValidationKind(UnitKind):
             "tuning_seeds": list(plan.tuning_seeds),
             "loss": plan.spec.loss,
         }
-        run_params = {k: str(v)[:500] for k, v in logged.items()}
-        batch = [Param(k, v) for k, v in run_params.items()]
-        for start in range(0, len(batch), PARAMS_BATCH):
-            client.log_batch(run_id, params=batch[start : start + PARAMS_BATCH])
+        run_params = {k: str(v)[:PARAM_LIMIT] for k, v in logged.items()}
+        client.log_batch(run_id, params=[Param(k, v) for k, v in run_params.items()])
         ts = int(time.time() * 1000)
         tuning = {"": w.loss, "_mean": w.mean, "_ci_low": w.ci_low, "_ci_high": w.ci_high}
         client.log_batch(
@@ -360,7 +358,7 @@ class ValidationKind(UnitKind):
                     self.experiment.id,
                     run_name=f"validation-top{plan.top_k}-seeds-{seeds_text(plan.seeds)}",
                     tags={
-                        **numerics.in_force().tags(),
+                        **run_tags(),
                         TAG_STUDY: plan.study,
                         TAG_KIND: RUN_VALIDATION_SUMMARY,
                         TAG_VALIDATION: plan.key,

@@ -24,12 +24,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from lander import numerics
 from lander.vocabulary import SCHEME, TAG_KIND, TEST_FILE, derive_seed
 from studies.changed_env import ChangedEnvKind
 from studies.eqlm_grid import GridSpec
 from studies.kind import Outcome, Progress, Unit, UnitKind
 from studies.kinds.eqlm_seeds import AgentSeeds
+from studies.run_context import run_tags
 
 if TYPE_CHECKING:
     from studies.engine.context import Context
@@ -208,7 +208,7 @@ class _StoredFlights:
         run = client.create_run(
             self.experiment_id,
             run_name=key,
-            tags={**numerics.in_force().tags(), TAG_KIND: RUN_REPRODUCE, TAG_FLIGHT: key},
+            tags={**run_tags(), TAG_KIND: RUN_REPRODUCE, TAG_FLIGHT: key},
         )
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / TEST_FILE

@@ -4,38 +4,13 @@ from __future__ import annotations
 
 import os
 import platform
-import subprocess
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 from lander import numerics
 from lander.numerics import TAG_CPU, TAG_LIBRARIES, TAG_NUMERICS, TAG_SIMD, cpu_id
-
-CHECKOUT = Path(__file__).resolve().parents[2]
-"""The folder the project runs from (a git checkout, or an installed copy)."""
-
-
-def git_commit(folder: Path = CHECKOUT) -> str:
-    """``git rev-parse HEAD`` of ``folder``, with ``(uncommitted changes)`` when its
-    tracked files differ from that commit; ``unknown`` outside a git checkout."""
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=folder,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-        if head.returncode != 0:
-            return "unknown"
-        clean = subprocess.run(
-            ["git", "diff", "--quiet", "HEAD", "--"], cwd=folder, capture_output=True, timeout=10
-        )
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    commit = head.stdout.strip()
-    return commit if clean.returncode == 0 else f"{commit} (uncommitted changes)"
+from studies.run_context import CHECKOUT, git_commit  # the provenance's commit line
 
 
 def machine_description() -> str:

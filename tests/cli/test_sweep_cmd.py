@@ -102,6 +102,26 @@ def test_tpe_sweep_closing_lines_and_export(
     report = f"lander report --experiment b-tpe-tiny --root {root} --out {root}/b-tpe-tiny-report"
     assert report in out
     assert f"lander dashboard b-tpe-tiny --root {root}" in out
+    # Every run, the driver's trial runs and the workers' seed runs, carries MLflow's
+    # context tags: who ran which command from which commit.
+    import getpass
+
+    repo = Path(__file__).resolve().parents[2]
+    head = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    client = MlflowClient(default_tracking_uri(root))
+    experiment = client.get_experiment_by_name("b-tpe-tiny")
+    assert experiment is not None
+    runs = client.search_runs([experiment.experiment_id], max_results=1000)
+    kinds = {r.data.tags["lander.kind"] for r in runs}
+    assert {"trial", "seed"} <= kinds
+    for run in runs:
+        tags = run.data.tags
+        assert tags["mlflow.user"] == getpass.getuser()
+        assert tags["mlflow.source.name"] == f"lander sweep {TPE} --root {root}"
+        assert tags["mlflow.source.type"] == "LOCAL"
+        assert tags["mlflow.source.git.commit"] == head
 
     # One failed trial besides the two complete ones.
     study = optuna.load_study(study_name="b-tpe-tiny", storage=default_storage(root))
