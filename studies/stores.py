@@ -420,13 +420,59 @@ _H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 
 _H2_SETTINGS = 4  # the frame type, the fourth byte of a frame's 9-byte header
 
 
+TLS_VARIABLES = ("RAY_TLS_CA_CERT", "RAY_TLS_SERVER_CERT", "RAY_TLS_SERVER_KEY")
+"""The files Ray's TLS reads (``RAY_USE_TLS=1``): the CA, and this side's certificate and
+key (Ray presents the same pair from every process of a cluster)."""
+
+
+def ray_uses_tls() -> bool:
+    """Whether Ray talks TLS here, as Ray itself reads ``RAY_USE_TLS``."""
+    return os.environ.get("RAY_USE_TLS", "0").strip().lower() in ("1", "true")
+
+
+def _probe_tls(host: str, port: int, what: str) -> None:
+    """The TLS handshake and HTTP/2 start of a gRPC channel, as Ray's client makes them:
+    grpcio's own readiness check, with Ray's certificates."""
+    import grpc
+
+    files: dict[str, bytes | None] = {}
+    for name in TLS_VARIABLES:
+        path = os.environ.get(name)
+        try:
+            files[name] = Path(path).read_bytes() if path else None
+        except OSError as exc:
+            raise StudyError(f"{name} {path!r}: {exc.strerror or exc}") from None
+    credentials = grpc.ssl_channel_credentials(
+        root_certificates=files["RAY_TLS_CA_CERT"],
+        private_key=files["RAY_TLS_SERVER_KEY"],
+        certificate_chain=files["RAY_TLS_SERVER_CERT"],
+    )
+    channel = grpc.secure_channel(f"{host}:{port}", credentials)
+    try:
+        grpc.channel_ready_future(channel).result(timeout=CONNECT_TIMEOUT_S)
+    except grpc.FutureTimeoutError:
+        raise StudyError(
+            f"{what} {host}:{port} does not complete a TLS handshake as a Ray head with "
+            f"RAY_USE_TLS=1 does (within {CONNECT_TIMEOUT_S:g} s); allowed: the address of "
+            "a Ray cluster's head started with TLS, and RAY_TLS_CA_CERT naming the CA that "
+            "signed its certificate (or RAY_USE_TLS=0 for a cluster without TLS)"
+        ) from None
+    finally:
+        channel.close()
+
+
 def probe_grpc(host: str, port: int, what: str) -> None:
     """Connect to ``host:port`` and check that it answers as a gRPC server does.
 
     ``ray.init`` pointed at a port that accepts connections but is no Ray cluster (the
     dashboard's HTTP port 8265 is the likely mistake) retries for minutes; this fails in
-    seconds, naming the port.
+    seconds, naming the port. With ``RAY_USE_TLS=1`` the check is grpcio's channel
+    readiness over TLS with Ray's certificates (:func:`_probe_tls`).
     """
+    if ray_uses_tls():
+        probe_server(host, port, what)  # unreachable: the same one line as without TLS
+        _probe_tls(host, port, what)
+        return
     head, silent = b"", False
     with _connect(host, port, what) as sock:
         try:
@@ -481,5 +527,6 @@ __all__ = [
     "probe_grpc",
     "probe_server",
     "ray_host_port",
+    "ray_uses_tls",
     "with_credentials",
 ]
