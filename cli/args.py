@@ -40,6 +40,18 @@ def port(text: str) -> int:
     return value
 
 
+def http_url(text: str) -> str:
+    """An ``http://`` or ``https://`` URL with a host (a trailing ``/`` dropped)."""
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(text)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not an http(s) URL with a host, e.g. http://127.0.0.1:5000"
+        )
+    return text.rstrip("/")
+
+
 def existing_file(text: str) -> Path:
     """A path that must name an existing file."""
     path = Path(text)

@@ -55,8 +55,9 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument(
         "--degrees",
-        default="2,3,2",
-        help="polynomial degree per axis for --fit-target-velocity: x,y,z, each >= 0",
+        default=None,
+        help="polynomial degree per axis for --fit-target-velocity: x,y,z, each >= 0 "
+        "(default 2,3,2, Table A.1's)",
     )
     p.set_defaults(func=run)
 
@@ -89,7 +90,12 @@ def run(args: argparse.Namespace) -> int:
     from lander.guidance import GuidanceConfig
     from lander.guidance.demos import make_demonstrations, statistics_tables
 
-    degrees = parse_degrees(args.degrees)  # checked before any work
+    if args.degrees is not None and not args.fit_target_velocity:
+        raise ValueError(
+            f"--degrees {args.degrees}: it sets the fit of --fit-target-velocity; allowed: "
+            "--fit-target-velocity --degrees X,Y,Z, or no --degrees"
+        )
+    degrees = parse_degrees(args.degrees or "2,3,2")  # checked before any work
     env = make_config("demonstrations", observation=args.state)
     guidance = GuidanceConfig(
         gs_lim_deg=env.gs_lim_deg,

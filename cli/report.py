@@ -10,7 +10,7 @@ import argparse
 from typing import Any
 
 from cli import options
-from cli.args import output_dir
+from cli.args import http_url, output_dir
 
 STORAGE_HELP = (
     "the study's Optuna storage (default: the runs' lander.optuna_storage tag; "
@@ -30,7 +30,12 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--experiment", required=True, help="MLflow experiment (= study name)")
     p.add_argument("--out", type=output_dir, required=True, help="folder for index.html")
-    p.add_argument("--ui-url", default="http://127.0.0.1:5000", help="MLflow UI for the links")
+    p.add_argument(
+        "--ui-url",
+        type=http_url,
+        default="http://127.0.0.1:5000",
+        help="MLflow UI for the links (an http(s) URL)",
+    )
     p.set_defaults(func=run)
 
 

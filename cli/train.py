@@ -55,6 +55,8 @@ from lander.vocabulary import CHECKPOINT_FILE, CURVE_FILE, PREVIOUS_CHECKPOINT_F
 from studies.engine.signals import raise_if_stopped, stop_signals_raise, stop_status
 
 LOCK_NAME = ".lock"
+DEFAULT_CHECKPOINT_EVERY = 50_000
+"""Environment steps between a DQN run's checkpoints unless --checkpoint-every says."""
 
 
 def _try_lock(fd: int) -> None:
@@ -196,8 +198,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--checkpoint-every",
         type=positive_int,
-        default=50_000,
-        help="environment steps between DQN checkpoints (>= 1)",
+        default=None,
+        help="environment steps between DQN checkpoints (>= 1; default 50000; DQN only)",
     )
     p.set_defaults(func=run)
 
@@ -248,6 +250,11 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.device != "cpu" and kind.checkpoints is None:
         raise ValueError(f"--device {args.device}: the {kind.name} agent trains on cpu only")
+    if args.checkpoint_every is not None and kind.checkpoints is None:
+        raise ValueError(
+            f"--checkpoint-every: the {kind.name} agent of preset {args.preset!r} writes no "
+            "checkpoints; allowed: a DQN preset, or no --checkpoint-every"
+        )
     try:
         demos = load_for(args.demos, env_config) if args.demos is not None else None
     except DemoFileError as exc:
@@ -398,7 +405,7 @@ def _train_resumable(
         raise_if_stopped()  # a stop whose KeyboardInterrupt a finaliser swallowed
 
     try:
-        every = args.checkpoint_every
+        every = args.checkpoint_every or DEFAULT_CHECKPOINT_EVERY
         trainer.run(checkpoint_dir=out, checkpoint_every_steps=every, progress=progress)
         bar.update(len(trainer.rows) - bar.n)
     finally:  # also when stopped: the bar's last line comes before what the command says

@@ -278,6 +278,17 @@ class StudySpec(_Model):
             raise ValueError("a 'grid' study needs a [grid]")
         if self.kind == "grid" and any(len(v) == 0 for v in self.grid.values()):
             raise ValueError("every [grid] entry needs at least one value")
+        if self.grid and (self.search_space or self.search_space_fn is not None):
+            raise ValueError(
+                "a spec takes a [grid] (kind = 'grid') or a [search_space] / search_space_fn "
+                f"(kind = '{'tpe' if self.kind == 'grid' else self.kind}'), not both: one of "
+                "them would be ignored"
+            )
+        if self.loss == "reward_last_n" and self.loss_last_n > self.episodes:
+            raise ValueError(
+                f"loss_last_n = {self.loss_last_n} is more than episodes = {self.episodes}; "
+                "allowed: 1 .. episodes (the last N episodes' mean return is the loss)"
+            )
         check_space(self.search_space)
         return self
 

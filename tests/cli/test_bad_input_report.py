@@ -53,6 +53,14 @@ CASES = {
         "--experiment 'nope' is not in",
     ),
     "pareto missing db": (["pareto", "--experiment", "grid"], "no such database file"),
+    "report ui-url not a url": (
+        [
+            *("report", "--experiment", "grid", "--tracking-uri", "{uri}", "--out", "rep"),
+            "--ui-url",
+            "notaurl",
+        ],
+        "argument --ui-url: 'notaurl' is not an http(s) URL with a host",
+    ),
     "report missing db": (
         ["report", "--experiment", "grid", "--out", "rep"],
         "no such database file",

@@ -59,6 +59,11 @@ CASES = [
     ([*TRAIN, "--preset", "ppo-default", "--agent", "n_envs=0"], "n_envs"),
     ([*TRAIN, "--preset", "ppo-default", "--resume"], "cannot be resumed"),
     ([*TRAIN, "--preset", "ppo-default", "--demos", "demos.npz"], "--demos"),
+    (
+        [*TRAIN, "--preset", "ppo-default", "--checkpoint-every", "100"],
+        "--checkpoint-every: the ppo agent of preset 'ppo-default' writes no checkpoints",
+    ),
+    (["demos", "--degrees", "2,2,2"], "--degrees 2,2,2: it sets the fit of --fit-target-velocity"),
     (["demos", "--fit-target-velocity", "--degrees", "a,b"], "--degrees 'a,b'"),
     (["demos", "--fit-target-velocity", "--degrees", "2,3"], "--degrees '2,3'"),
     (["demos", "--nodes", "0"], "--nodes"),
