@@ -374,6 +374,7 @@ class StudySpec(_Model):
             "agent": self.agent.model_dump(),
             "env": self.env.model_dump(),
             "test_env": self.test_env,
+            "test_episodes": self.test_episodes,  # a trial's tables are of this size
             "search_space": {k: v.fingerprint() for k, v in self.search_space.items()},
             "search_space_fn": self.search_space_fn,
             "grid": self.grid,

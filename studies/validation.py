@@ -12,9 +12,10 @@ an unknown study (naming those there are), held-out seeds that overlap the tunin
 study without complete trials, a K larger than its complete trials. A trial's
 configuration comes from what the study stored: its parameters, and the spec's settings
 recorded as the study's fingerprint (agent, environment, search space, seeds, episodes,
-loss, bootstrap). The fingerprint lacks the spec's ``[parallel]``, ``test_episodes`` and
-the demonstration file's folder: the study's own test-episode count is read from its seed
-runs, ``[parallel]`` takes its defaults, and a study that trained with demonstrations
+loss, bootstrap, and since then the test episodes). The fingerprint lacks the spec's
+``[parallel]`` and the demonstration file's folder (and, in a study stored before,
+``test_episodes``): a missing test-episode count is read from its seed runs, ``[parallel]``
+takes its defaults, and a study that trained with demonstrations
 needs its spec (``--spec``), which is then checked against the fingerprint. The rebuilt
 agent configuration is checked against the one the trial's MLflow run logged.
 
@@ -69,6 +70,7 @@ _REBUILT = (
     "agent",
     "env",
     "test_env",
+    "test_episodes",
     "search_space",
     "search_space_fn",
     "grid",
@@ -344,7 +346,7 @@ def plan_validation(
         winners.append(w)
     if test_episodes is None:
         test_episodes = spec.test_episodes
-        if rebuilt:  # the fingerprint does not hold it: the trial's seed runs do
+        if rebuilt and "test_episodes" not in fingerprint:  # the trial's seed runs hold it
             test_episodes = stored_test_episodes(client, eid, winners[0].run_id)
     return ValidationPlan(
         study_name,

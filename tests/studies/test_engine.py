@@ -549,6 +549,8 @@ def test_a_changed_spec_is_refused_naming_what_changed(tmp_path):
         "search_space.hidden_2": {**TINY, "search_space": {"lr": TINY["search_space"]["lr"]}},
         "bootstrap.n_resamples": {**TINY, "bootstrap": {"n_resamples": 600}},
         "loss_last_n": {**TINY, "loss_last_n": 7},
+        # a resumed study would otherwise mix test tables of two sizes
+        "test_episodes": {**TINY, "test_episodes": TINY.get("test_episodes", 0) + 3},
     }
     for key, data in changes.items():
         with pytest.raises(StudyError, match=rf"other settings \({key}\)"):
