@@ -284,11 +284,6 @@ class StudySpec(_Model):
                 f"(kind = '{'tpe' if self.kind == 'grid' else self.kind}'), not both: one of "
                 "them would be ignored"
             )
-        if self.loss == "reward_last_n" and self.loss_last_n > self.episodes:
-            raise ValueError(
-                f"loss_last_n = {self.loss_last_n} is more than episodes = {self.episodes}; "
-                "allowed: 1 .. episodes (the last N episodes' mean return is the loss)"
-            )
         check_space(self.search_space)
         return self
 

@@ -51,7 +51,6 @@ CASES: list[tuple[list[str], str]] = [
         ["sweep", str(SPECS / "b-tpe-and-grid.toml")],
         "a spec takes a [grid] (kind = 'grid') or a [search_space]",
     ),
-    (["sweep", str(SPECS / "b-loss-last-n.toml")], "loss_last_n = 5 is more than episodes = 3"),
     (["sweep", "nope.toml"], "nope.toml: no such spec file"),
     (["sweep", str(SPECS)], "specs: is a folder; allowed: a spec file (.toml)"),
     (["sweep", "/dev/null"], "/dev/null: not a regular file; allowed: a spec file (.toml)"),

@@ -235,7 +235,9 @@ def test_the_demos_fingerprint_is_the_file_name_only():
 def test_fingerprints_of_the_previous_version_are_unchanged():
     """Stored studies compare fingerprints on resume: every spec the fixture holds (the
     bundled specs of commit 866fcf4 and its extra specs) must give the stored value.
-    Specs bundled since then have no stored studies of that commit to match."""
+    Specs bundled since then have no stored studies of that commit to match. A key added
+    since (``test_episodes``) is not compared on resume with a study that lacks it, so
+    each fingerprint must give the stored value on the stored keys, and add only keys."""
     import importlib.util
     import json
     from pathlib import Path
@@ -247,7 +249,9 @@ def test_fingerprints_of_the_previous_version_are_unchanged():
     spec.loader.exec_module(module)
     stored = json.loads((fixture / "fingerprints.json").read_text())
     now = module.fingerprints()
-    assert {name: now.get(name) for name in stored} == stored
+    assert {name: {k: now[name][k] for k in stored[name]} for name in stored} == stored
+    added = {k for name in stored for k in set(now[name]) - set(stored[name])}
+    assert added == {"test_episodes"}
 
 
 def test_a_whole_layer_list_parameter_is_refused_for_layered_agents():
