@@ -50,9 +50,17 @@ def _status(text: str) -> dict[str, str]:
 
 
 def _thesis_rows(section: str, width: int) -> list[list[float]]:
-    """The numbers of the rows whose source cell is 'thesis', in order."""
+    """The numbers of the rows whose source cell is 'thesis', in order (the fronts-compared
+    grid of a Pareto table, which summarises them, left out)."""
     rows = []
+    in_fronts = False
     for line in section.splitlines():
+        if line.startswith("The fronts compared"):
+            in_fronts = True
+        elif in_fronts and line.strip() and not line.startswith("|"):
+            in_fronts = False
+        if in_fronts:
+            continue
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if "thesis" not in cells:
             continue
