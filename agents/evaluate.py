@@ -118,10 +118,12 @@ def finish_by_guidance(
     landing["fuel_kg"] = row["fuel_kg"] + landing["fuel_kg"]
     landing["min_glideslope_deg"] = min(row["min_glideslope_deg"], landing["min_glideslope_deg"])
     landing["glideslope_ok"] = bool(row["glideslope_ok"] and landing["glideslope_ok"])
-    for key in ("min_glideslope_all_deg", "glideslope_ok_all"):
-        if key in row:  # rows of this code's env; the plan's value alone otherwise
-            both = (row[key], landing[key])
-            landing[key] = min(both) if key.endswith("_deg") else bool(all(both))
+    if "min_glideslope_all_deg" in row:  # rows of this code's env; the plan's alone otherwise
+        every = row["min_glideslope_all_deg"], landing["min_glideslope_all_deg"]
+        landing["min_glideslope_all_deg"] = min(every)
+        landing["glideslope_ok_all"] = bool(
+            row["glideslope_ok_all"] and landing["glideslope_ok_all"]
+        )
     landing["guidance_status"] = landing.pop("status")
     return landing
 

@@ -19,8 +19,7 @@ from numpy.typing import NDArray
 from lander.config import EnvConfig
 from lander.dynamics import sample_disturbance, sample_initial_state, step_dynamics
 from lander.reward import (
-    NO_GLIDESLOPE_DEG,
-    floored_glideslope_deg,
+    above_floor,
     glideslope_deg,
     norm3,
     norm_xy,
@@ -134,8 +133,9 @@ class DescentBatch:
         self.steps[rows_arr] = 0
         self.episode_return[rows_arr] = 0.0
         start = self.position[rows_arr]
-        self.min_glideslope[rows_arr] = floored_glideslope_deg(start, c.gs_floor_m)
-        self.min_glideslope_all[rows_arr] = glideslope_deg(start)
+        angle = glideslope_deg(start)
+        self.min_glideslope[rows_arr] = above_floor(angle, start, c.gs_floor_m)
+        self.min_glideslope_all[rows_arr] = angle
 
     def observe(self) -> NDArray[np.float32]:
         v_targ, t_go = target_velocity(self.position, self.velocity, self.v0_norm, self.config)
@@ -180,7 +180,7 @@ class DescentBatch:
         # Eq. 4.5 ranges over t = 0 .. T-1: the final state of an episode is excluded.
         done = terminated | truncated
         angle = glideslope_deg(self.position)
-        floored = np.where(self.position[:, 2] >= c.gs_floor_m, angle, NO_GLIDESLOPE_DEG)
+        floored = above_floor(angle, self.position, c.gs_floor_m)
         glideslope = np.minimum(self.min_glideslope, floored)
         every = np.minimum(self.min_glideslope_all, angle)
         if done.any():

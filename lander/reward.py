@@ -93,9 +93,10 @@ NO_GLIDESLOPE_DEG = 90.0
 """The glideslope of a state below the floor: the largest angle, so that it never binds."""
 
 
-def floored_glideslope_deg(position: Array, floor_m: float) -> Array:
-    """:func:`glideslope_deg` of the states at or above ``floor_m``, 90 below it."""
-    return np.where(position[:, 2] >= floor_m, glideslope_deg(position), NO_GLIDESLOPE_DEG)
+def above_floor(angle: Array, position: Array, floor_m: float) -> Array:
+    """The glideslope ``angle`` of each state (:func:`glideslope_deg` of ``position``) where
+    it is at or above ``floor_m``, :data:`NO_GLIDESLOPE_DEG` below it."""
+    return np.where(position[:, 2] >= floor_m, angle, NO_GLIDESLOPE_DEG)
 
 
 def success_condition(

@@ -24,7 +24,7 @@ from lander.dynamics import (
 )
 from lander.guidance.problem import GuidanceConfig, Trajectory
 from lander.guidance.search import solve_min_fuel
-from lander.reward import floored_glideslope_deg, glideslope_deg
+from lander.reward import above_floor, glideslope_deg
 from lander.vocabulary import FUEL, GLIDESLOPE_OK, SUCCESS, XY_POSITION, XY_VELOCITY, Z_VELOCITY
 
 Array = NDArray[np.float64]
@@ -76,8 +76,9 @@ def _land(
     c = config
     # The planned states t < T, about the pad (a hand-over's plan lands below its start).
     states = traj.position[:-1] + shift
-    min_gs = float(floored_glideslope_deg(states, c.gs_floor_m).min())
-    min_gs_all = float(glideslope_deg(states).min())
+    angle = glideslope_deg(states)
+    min_gs = float(above_floor(angle, states, c.gs_floor_m).min())
+    min_gs_all = float(angle.min())
     return {
         XY_POSITION: float(math.hypot(r[0], r[1])),
         XY_VELOCITY: float(math.hypot(v[0], v[1])),

@@ -505,34 +505,22 @@ def _rates(frame: pd.DataFrame, column: str, label: str, floor_m: float) -> list
     (the states above ``floor_m``) and, beside it, Eq. 4.5 as written (every state)."""
     speed = np.hypot(frame[XY_VELOCITY].astype(float), frame[Z_VELOCITY].astype(float))
     landed = frame["landed"].astype(bool)
-    n = len(frame)
-    rows = [
-        Measured(metric, {"rate": 100.0 * float(np.mean(ok))}, label, column, episodes=n)
-        for metric, ok in (
-            ("speed_under_limit", speed < V_LIM_MPS),
-            ("position_under_limit", frame[XY_POSITION].astype(float) < R_LIM_M),
-            ("glideslope_satisfied", landed & frame[GLIDESLOPE_OK].astype(bool)),
-        )
+    rates = [
+        ("speed_under_limit", label, speed < V_LIM_MPS),
+        ("position_under_limit", label, frame[XY_POSITION].astype(float) < R_LIM_M),
+        (
+            "glideslope_satisfied",
+            f"{label}; states above {floor_m:g} m",
+            landed & frame[GLIDESLOPE_OK].astype(bool),
+        ),
     ]
-    rows[-1] = Measured(
-        "glideslope_satisfied",
-        rows[-1].values,
-        f"{label}; states above {floor_m:g} m",
-        column,
-        episodes=n,
-    )
     if "glideslope_ok_all" in frame:
         every = landed & frame["glideslope_ok_all"].astype(bool)
-        rows.append(
-            Measured(
-                "glideslope_satisfied",
-                {"rate": 100.0 * float(np.mean(every))},
-                f"{label}; every state (Eq. 4.5 as written)",
-                column,
-                episodes=n,
-            )
-        )
-    return rows
+        rates.append(("glideslope_satisfied", f"{label}; every state (Eq. 4.5 as written)", every))
+    return [
+        Measured(metric, {"rate": 100.0 * float(np.mean(ok))}, shown, column, episodes=len(frame))
+        for metric, shown, ok in rates
+    ]
 
 
 def _floor_m(grid: Grid) -> float:
